@@ -216,7 +216,7 @@ def test_bad_camera_input_raises():
 
 
 def test_stratified_spp_rounds_up_to_a_square():
-    assert RenderConfig().samples_per_pixel == 64
+    assert RenderConfig().samples_per_pixel == 16
     assert RenderConfig(spp=10, sampler="stratified").samples_per_pixel == 16
     assert replace(RenderConfig(), quality="preview").samples_per_pixel == 8
 
@@ -266,3 +266,55 @@ def test_perforated_object_lets_the_background_through():
         gt = r.render_ground_truth(scene, T, K, (80, 60))
         means[f] = float(r.render_linear(scene, T, K, (80, 60))[gt.instance == 1].mean())
     assert means[0.45] < 0.85 * means[0.0]
+
+
+def _shadow_scene(plate_material):
+    """A 20 × 20 × 1 cm plate floating 30 cm over a uniform cover, lit from straight above.
+
+    Returns (renderer factory, scene, T, K, size, shadow mask, lit mask): the masks select cover
+    pixels under the plate's shadow and well outside it (the camera looks under the plate)."""
+    plate = trimesh.creation.box(extents=(0.2, 0.2, 0.01))
+    objs = [_Obj(1, plate, plate_material)] if plate_material is not None else []
+    cover = TableCover("checker", (0.6, 0.6, 0.6), (0.6, 0.6, 0.6), 0.04)
+    lights = (Light("rect", (0.0, 0.0, 1.2), (0, 0, 0), 0.3, (30.0, 30.0, 30.0)),)
+    scene = _scene([_placed(1, [0.0, 0.0, 0.3])] if objs else [], cover=cover, lights=lights)
+    size = (96, 72)
+    K = intrinsic_matrix(80.0, 80.0, 47.5, 35.5)
+    T = look_at([0.55, 0.0, 0.2], [0.0, 0.0, 0.0])
+    uv = project((np.linalg.inv(T) @ np.array([[0, 0, 0, 1], [0.3, 0, 0, 1.0]]).T).T[:, :3], K)
+    vv, uu = np.mgrid[:size[1], :size[0]]
+
+    def disc(c, r):
+        return (uu - c[0]) ** 2 + (vv - c[1]) ** 2 < r ** 2
+
+    def renderer(integrator, spp=16):
+        cfg = RenderConfig(spp=spp, exposure=1.0, integrator=integrator, firefly_ratio=None)
+        return Renderer(cfg, objects=objs)
+
+    return renderer, scene, T, K, size, disc(uv[0], 4), disc(uv[1], 4)
+
+
+def test_transparent_shadows_attenuate_by_fresnel_and_remove_caustic_noise():
+    """Under a clear glass plate the cover gets (1 - F)² ≈ 0.92 of the light (two faces, F ≈ 0.04
+    at normal incidence), smoothly; the plain path tracer finds that light only by chance (noisy);
+    an opaque plate casts a dark shadow either way."""
+    renderer, scene, T, K, size, shadow, lit = _shadow_scene(GLASS)
+    ts = renderer("transparent_shadows").render_linear(scene, T, K, size, seed=3).mean(axis=2)
+    path = renderer("path").render_linear(scene, T, K, size, seed=3).mean(axis=2)
+    renderer_empty, empty_scene = _shadow_scene(None)[:2]
+    empty = renderer_empty("transparent_shadows").render_linear(empty_scene, T, K, size, seed=3).mean(axis=2)
+    ratio = ts[shadow].mean() / empty[shadow].mean()
+    assert 0.86 < ratio < 0.97, ratio
+    assert ts[shadow].std() < 0.5 * path[shadow].std()
+    renderer, scene, T, K, size, shadow, lit = _shadow_scene(WHITE)
+    opaque = renderer("transparent_shadows").render_linear(scene, T, K, size, seed=3).mean(axis=2)
+    assert opaque[shadow].mean() < 0.5 * opaque[lit].mean()
+
+
+def test_transparent_shadows_match_the_path_tracer_without_glass():
+    """With no transmissive surface the two integrators estimate the same image."""
+    renderer, scene, T, K, size, _, _ = _shadow_scene(WHITE)
+    ts = renderer("transparent_shadows", 64).render_linear(scene, T, K, size, seed=5)
+    path = renderer("path", 64).render_linear(scene, T, K, size, seed=6)
+    assert abs(ts.mean() / path.mean() - 1.0) < 0.03
+    np.testing.assert_allclose(ts.reshape(-1, 3).mean(0), path.reshape(-1, 3).mean(0), rtol=0.03)

@@ -5,8 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 _SAMPLERS = ("stratified", "independent")
+#: Light transport: ``transparent_shadows`` (sim.render.integrator: shadow rays pass clear glass,
+#: no caustic speckle) or Mitsuba's plain ``path`` tracer.
+INTEGRATORS = {"transparent_shadows": "transcg_path", "path": "path"}
 #: Quality presets: (samples per pixel, sampler). ``stratified`` rounds spp up to a square.
-PRESETS = {"default": (64, "stratified"), "preview": (8, "independent")}
+#: With transparent shadows 16 spp is less noisy than the plain path tracer at 64 spp (RMSE to each
+#: one's own 512-spp reference 14.5 vs 17.4 on an 8-bit scale, cluttered scene; see DESIGN notes
+#: in sim/render/integrator.py).
+PRESETS = {"default": (16, "independent"), "preview": (8, "independent")}
 
 
 @dataclass(frozen=True)
@@ -14,9 +20,10 @@ class RenderConfig:
     """How the Mitsuba renderer samples and exposes an image.
 
     Attributes:
-        quality: ``"default"`` (clean image, 64 spp stratified) or ``"preview"`` (8 spp).
+        quality: ``"default"`` (16 spp) or ``"preview"`` (8 spp).
         spp: samples per pixel; ``None`` takes the preset's value.
         sampler: ``"stratified"`` or ``"independent"``; ``None`` takes the preset's value.
+        integrator: ``"transparent_shadows"`` (default) or ``"path"`` (see ``INTEGRATORS``).
         max_depth: longest light path (hollow glass needs >= 4 interfaces per object).
         rr_depth: path depth at which Russian roulette starts (early: the closed room would
             otherwise keep every diffuse path alive to max_depth).
@@ -35,6 +42,7 @@ class RenderConfig:
     quality: str = "default"
     spp: int | None = None
     sampler: str | None = None
+    integrator: str = "transparent_shadows"
     max_depth: int = 12
     rr_depth: int = 3
     exposure: float | None = None
@@ -47,6 +55,8 @@ class RenderConfig:
     def __post_init__(self) -> None:
         if self.quality not in PRESETS:
             raise ValueError(f"quality must be one of {sorted(PRESETS)}, got {self.quality!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
         if self.spp is not None and self.spp < 1:
             raise ValueError(f"spp must be >= 1, got {self.spp}")
         if self.sampler is not None and self.sampler not in _SAMPLERS:

@@ -10,7 +10,7 @@ import numpy as np
 
 from sim.mitsuba_setup import ensure_variant
 from sim.render.camera import check_camera, sensor_dict
-from sim.render.config import RenderConfig
+from sim.render.config import INTEGRATORS, RenderConfig
 from sim.render.ground_truth import GroundTruth, ground_truth
 from sim.render.scene_dict import scene_dict
 
@@ -72,6 +72,19 @@ class Renderer:
         self._lookup = _make_lookup(objects)
         self._cached: tuple[str, object] | None = None
         self.mi = ensure_variant()
+        self._integrator = self._integrator_type(self.config.integrator)
+
+    def _integrator_type(self, name: str) -> str:
+        """The Mitsuba plugin for ``name``; the Python integrator needs a JIT (llvm/cuda) variant."""
+        if name == "transparent_shadows":
+            if self.mi.variant().startswith("scalar"):
+                log.warning("transparent shadows need a JIT variant; %s renders with the plain path tracer",
+                            self.mi.variant())
+                return "path"
+            from sim.render.integrator import register
+
+            register()
+        return INTEGRATORS[name]
 
     def mitsuba_scene(self, scene, include_lights: bool = True):
         """The loaded ``mi.Scene`` of ``scene`` (objects with their BSDFs, table, room, lights).
@@ -100,7 +113,7 @@ class Renderer:
         spp = cfg.samples_per_pixel
         sensor = self.mi.load_dict(sensor_dict(T, K, size, spp=spp, sampler=cfg.sampler_type,
                                                near_clip_m=cfg.near_clip_m))
-        integrator = self.mi.load_dict({"type": "path", "max_depth": cfg.max_depth,
+        integrator = self.mi.load_dict({"type": self._integrator, "max_depth": cfg.max_depth,
                                         "rr_depth": cfg.rr_depth})
         img = self.mi.render(self.mitsuba_scene(scene), sensor=sensor, integrator=integrator,
                              spp=spp, seed=int(seed))
