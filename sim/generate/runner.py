@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -51,11 +52,14 @@ def check_manifest(root: Path, config: GeneratorConfig) -> None:
 _worker: ViewpointWorker | None = None
 
 
-def _init_worker(root: str, config: GeneratorConfig) -> None:
+def _init_worker(root: str, config: GeneratorConfig, threads: int = 1) -> None:
     global _worker
+    import drjit as dr
     import torch
 
-    torch.set_num_threads(1)  # one core per process: parallelism comes from the pool
+    # The pool already fills the cores; more threads per process only contend with each other.
+    torch.set_num_threads(threads)
+    dr.set_thread_count(threads)
     _worker = ViewpointWorker(root, config)
 
 
@@ -77,6 +81,11 @@ def _pool_map(fn, items, workers: int, initializer=None, initargs=()):
         return
     with mp.get_context("spawn").Pool(workers, initializer=initializer, initargs=initargs) as pool:
         yield from pool.imap_unordered(fn, items)
+
+
+def _threads_per_worker(workers: int) -> int:
+    """Cores per local worker process (at least one)."""
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
 
 
 # --- Ray ----------------------------------------------------------------------------------------
@@ -130,8 +139,9 @@ def generate(root, config: GeneratorConfig, workers: int = 2, ray_address: str |
         _add(stages, timings)
     items = [it for it in plan_work(config)
              if not all(sample_complete(root, it.scene_id, p, c) for p in it.perspective_ids for c in CAMERAS)]
+    n_local = min(workers, len(items)) if items else 1
     results = (_ray_map(ray_address, str(root), config, items, workers) if ray_address else
-               _pool_map(_run_item, items, min(workers, len(items)) if items else 1, _init_worker, (str(root), config)))
+               _pool_map(_run_item, items, n_local, _init_worker, (str(root), config, _threads_per_worker(n_local))))
     written = 0
     with tqdm(total=sum(len(it.perspective_ids) for it in items) * len(CAMERAS), desc="samples", unit="sample",
               disable=not progress or not items) as bar:
