@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from grasping.grasp_group import GraspGroup
 from grasping.pointcloud import voxel_downsample
@@ -62,31 +63,29 @@ def count_gripper_points(points: np.ndarray, rotations: np.ndarray, translations
         return hits, inner
     R = np.asarray(rotations, dtype=np.float32)
     offset = np.einsum("gk,gkj->gj", np.asarray(translations, dtype=np.float32), R)  # t_g·R_g
+    w, h, d = (np.asarray(v, dtype=np.float32) for v in (widths, heights, depths))
     chunk = max(1, _POINT_BUDGET // len(pts))
+    points_1 = torch.from_numpy(np.concatenate([pts, np.ones((len(pts), 1), np.float32)], axis=1))
     for s in range(0, n, chunk):
         e = min(s + chunk, n)
-        # one GEMM for all grasps of the chunk: (p − t)·R = p·R − t·R
-        local = (pts @ R[s:e].transpose(1, 0, 2).reshape(3, -1)).reshape(len(pts), e - s, 3).transpose(1, 0, 2)
-        local = local - offset[s:e, None, :]
-        hits[s:e], inner[s:e] = _classify(local, widths[s:e, None], heights[s:e, None], depths[s:e, None], geometry)
+        # the slab |z| < h/2 first (one small GEMM), then x and y only for the points in it
+        z_map = np.concatenate([R[s:e, :, 2].T, -offset[None, s:e, 2]])  # (4, G): [p, 1]·z_map = (p − t)·R[:, 2]
+        slab = (points_1 @ torch.from_numpy(z_map)).abs_() < torch.from_numpy(h[s:e] / 2)  # (M, G)
+        pi, gi = (v.numpy() for v in slab.nonzero(as_tuple=True))
+        gi = gi + s
+        p = pts[pi]
+        x = np.einsum("kj,kj->k", p, R[gi, :, 0]) - offset[gi, 0]
+        y = np.einsum("kj,kj->k", p, R[gi, :, 1]) - offset[gi, 1]
+        hits[s:e], inner[s:e] = _classify(gi - s, x, y, w[gi], d[gi], e - s, geometry)
     return hits, inner
 
 
-def _classify(local, w, h, d, g: GripperGeometry):
-    """Counts per grasp of points in the gripper body / between the fingers; local (G, M, 3).
-
-    Points outside the gripper's slab |z| < h/2 and its x range are dropped first (most of them),
-    the remaining pairs are classified sparsely.
-    """
+def _classify(gi, x, y, w, d, n, g: GripperGeometry):
+    """Counts per grasp (``n`` of them) of points in the gripper body / between the fingers, from
+    the in-slab (grasp index ``gi``, local x, local y) pairs and each pair's grasp width and depth."""
     x0 = d - g.finger_length if g.base_depth is None else np.full_like(d, -g.base_depth)
-    x_back = x0 - g.finger_width - g.approach_dist
-    x, z = local[..., 0], local[..., 2]
-    gi, pi = np.nonzero((np.abs(z) < h / 2) & (x > x_back) & (x < d))
-    n = local.shape[0]
-    if len(gi) == 0:
-        return np.zeros(n, np.int64), np.zeros(n, np.int64)
-    x, ay = local[gi, pi, 0], np.abs(local[gi, pi, 1])
-    w2, x0, d = w[gi, 0] / 2, x0[gi, 0], d[gi, 0]
+    keep = np.flatnonzero((x > x0 - g.finger_width - g.approach_dist) & (x < d))
+    gi, x, ay, w2, x0 = gi[keep], x[keep], np.abs(y[keep]), w[keep] / 2, x0[keep]
     along = x > x0
     fingers = along & (ay > w2) & (ay < w2 + g.finger_width)
     across = ~along & (ay < w2 + g.finger_width)

@@ -20,17 +20,20 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from grasping.collision import ModelFreeCollisionDetector
 from grasping.grasp_group import GraspGroup
 from grasping.pointcloud import sample_indices
-from grasping.pointnet import FeaturePropagation, SetAbstraction, SharedMLP, ball_query, gather_points
+from grasping.pointnet import FeaturePropagation, LinearReLU, SetAbstraction, SharedMLP, ball_query, gather_points
 from grasping.views import fibonacci_views
 from transcg.geometry import check_shape
 from transcg.io import atomic_path
 
 GRASP_HEIGHT_M = 0.02
 WIDTH_SCALE_M = 0.1  # the width head predicts width / WIDTH_SCALE_M
+#: (seed, depth, slot) rows per chunk of the eval-mode crop pooling.
+_CROP_ROWS = 16384
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,7 @@ class GraspNetBaseline(nn.Module):
         self.tolerance = nn.Sequential(SharedMLP((f, 128, 128)), nn.Linear(128, a))
         self.register_buffer("views", torch.from_numpy(fibonacci_views(v)).float(), persistent=False)
         self.register_buffer("depth_values", torch.tensor(cfg.depths, dtype=torch.float32), persistent=False)
+        self.fast_eval = True
 
     def encode(self, points: torch.Tensor) -> dict:
         """Backbone + ApproachNet: seeds, objectness (B,S,2), view scores (B,S,V)."""
@@ -171,6 +175,8 @@ class GraspNetBaseline(nn.Module):
                 "angle_logits": op[..., a:2 * a], "widths": op[..., 2 * a:], "tolerances": self.tolerance(crop)}
 
     def _crop(self, points, seed_xyz, rot) -> torch.Tensor:
+        """CloudCrop: (B,S,D,F) max-pooled features of the first ``crop_nsample`` candidate points
+        (ball-query order) inside each depth's cylinder; empty slots are zero points."""
         cfg = self.cfg
         reach = float(np.hypot(cfg.crop_radius, max(max(cfg.depths), -cfg.crop_hmin)))
         idx = ball_query(reach, cfg.crop_candidates, points, seed_xyz)
@@ -178,6 +184,8 @@ class GraspNetBaseline(nn.Module):
         radial = local[..., 1] ** 2 + local[..., 2] ** 2 < cfg.crop_radius ** 2
         inside = radial[:, :, None, :] & (local[..., 0][:, :, None, :] > cfg.crop_hmin) & \
             (local[..., 0][:, :, None, :] < self.depth_values[None, None, :, None])  # (B,S,D,K)
+        if self.fast_eval and not self.training and list(cfg.depths) == sorted(set(cfg.depths)):
+            return self._crop_pool_eval(local, inside)
         k = local.shape[2]
         order = torch.arange(k, device=points.device, dtype=torch.float32)
         key = torch.where(inside, order, float(k))
@@ -188,6 +196,38 @@ class GraspNetBaseline(nn.Module):
                                pick[..., None].expand(-1, -1, -1, -1, 3))
         grouped = torch.where(found[..., None], grouped, torch.zeros_like(grouped)) / cfg.crop_radius
         return self.crop_mlp(grouped).max(dim=3).values  # (B,S,D,F)
+
+    def _crop_pool_eval(self, local: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
+        """The plain crop's result with the MLP run once per candidate slot that some depth uses.
+
+        The cylinders are nested (depths increase), so slot s is pooled for the depths L..Q with
+        L the first depth whose cylinder holds it and Q the last whose first ``crop_nsample``
+        members reach past it: one max per (seed, L, Q) over the slots' features, then per depth
+        a max over the (L, Q) with L <= depth <= Q, and the zero point's feature where a depth
+        has fewer members than slots. Features are >= 0 (ReLU), so 0 is a neutral start.
+        """
+        b, s, d, k = inside.shape
+        n = self.cfg.crop_nsample
+        member = inside.to(torch.int16)
+        count = member.cumsum(-1, dtype=torch.int16)  # members up to and including each slot
+        below = (count - member) < n  # (B,S,D,K): the slot comes before the depth's n-th member
+        levels, reach = member.sum(2, dtype=torch.int16), below.sum(2, dtype=torch.int16)  # D−L, Q+1
+        used = levels + reach > d  # L <= Q
+        seg = (torch.arange(b * s, device=local.device).view(b, s, 1) * d + (d - levels)) * d + reach - 1
+        seg = seg[used]
+        order = torch.argsort(seg, stable=True)
+        seg = seg[order]
+        rows = local[used][order].to(self.crop_mlp.dtype) / self.cfg.crop_radius
+        feat_dim = self.cfg.crop_mlp[-1]
+        out = torch.zeros(b * s * d * d, feat_dim, dtype=self.crop_mlp.dtype, device=local.device)
+        for lo in range(0, len(rows), _CROP_ROWS):
+            feat = self.crop_mlp.net(rows[lo:lo + _CROP_ROWS])
+            out.scatter_reduce_(0, seg[lo:lo + _CROP_ROWS, None].expand(-1, feat_dim), feat, "amax")
+        out = out.view(b, s, d, d, feat_dim)  # [L, Q]
+        pooled = torch.stack([out[:, :, :j + 1, j:].amax(dim=(2, 3)) for j in range(d)], dim=2).float()
+        zero = self.crop_mlp(torch.zeros(1, 3, device=local.device))[0]
+        short = count[..., -1] < n  # (B,S,D): the pool includes empty (zero) slots
+        return torch.where(short[..., None], torch.maximum(pooled, zero), pooled)
 
     def forward(self, points: torch.Tensor, views: torch.Tensor | None = None) -> dict:
         return self.heads(self.encode(points), views)
@@ -332,7 +372,8 @@ class _Clock:
 
 
 def fold_batchnorm(model: GraspNetBaseline, low_precision: bool = False) -> GraspNetBaseline:
-    """A copy of ``model`` in eval mode with every Linear→BatchNorm pair folded into one Linear.
+    """A copy of ``model`` in eval mode with every Linear→BatchNorm pair folded into one Linear
+    and every (Linear, folded BatchNorm, ReLU) triple made one :class:`LinearReLU`.
 
     With ``low_precision`` the shared MLPs (the bulk of the arithmetic) run in bfloat16.
     """
@@ -344,6 +385,10 @@ def fold_batchnorm(model: GraspNetBaseline, low_precision: bool = False) -> Gras
                 if isinstance(layers[i], nn.Linear) and isinstance(layers[i + 1], nn.BatchNorm1d):
                     module[i] = _fold(layers[i], layers[i + 1])
                     module[i + 1] = nn.Identity()
+            for i in range(len(module) - 2):
+                if isinstance(module[i], nn.Linear) and isinstance(module[i + 1], nn.Identity) \
+                        and isinstance(module[i + 2], nn.ReLU):
+                    module[i], module[i + 2] = LinearReLU(module[i]), nn.Identity()
     if low_precision:
         for module in fast.modules():
             if isinstance(module, SharedMLP):
