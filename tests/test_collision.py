@@ -58,3 +58,35 @@ def test_eval_gripper_base_and_validation():
         GripperGeometry(finger_width=-1.0)
     with pytest.raises(ValueError, match="scene_points"):
         ModelFreeCollisionDetector(np.zeros((4, 2)))
+
+
+def _counts_reference(points, R, t, w, h, d, g):
+    """Per grasp, straight from the module docstring: every point in the gripper frame."""
+    hits, inner = [], []
+    for Ri, ti, wi, hi, di in zip(R, t, w, h, d):
+        x, y, z = ((points - ti) @ Ri).T
+        x0 = di - g.finger_length if g.base_depth is None else -g.base_depth
+        slab, ay = np.abs(z) < hi / 2, np.abs(y)
+        fingers = slab & (x > x0) & (x < di) & (ay > wi / 2) & (ay < wi / 2 + g.finger_width)
+        back = slab & (x <= x0) & (x > x0 - g.finger_width - g.approach_dist) & (ay < wi / 2 + g.finger_width)
+        hits.append(int((fingers | back).sum()))
+        inner.append(int((slab & (x > x0) & (x < di) & (ay <= wi / 2)).sum()))
+    return np.array(hits), np.array(inner)
+
+
+@pytest.mark.parametrize("geometry", [GripperGeometry(), EVAL_GRIPPER])
+def test_counts_match_brute_force(geometry, monkeypatch):
+    import grasping.collision as collision
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-0.1, 0.1, (3000, 3)).astype(np.float32)
+    n = 60
+    R = Rotation.random(n, random_state=4).as_matrix().astype(np.float32)
+    t = rng.uniform(-0.05, 0.05, (n, 3)).astype(np.float32)
+    w, h, d = rng.uniform(0.0, 0.1, n), np.full(n, 0.02), rng.choice([0.01, 0.02, 0.03, 0.04], n)
+    monkeypatch.setattr(collision, "_POINT_BUDGET", 3000 * 7)  # several grasp chunks
+    hits, inner = collision.count_gripper_points(points, R, t, w, h, d, geometry)
+    ref_hits, ref_inner = _counts_reference(points, R, t, w, h, d, geometry)
+    assert ref_hits.sum() > 0 and ref_inner.sum() > 0
+    assert np.array_equal(hits, ref_hits) and np.array_equal(inner, ref_inner)

@@ -98,3 +98,60 @@ def test_train_resumes(data_root, tmp_path):
     train(data_root, tmp_path, DetectorConfig.tiny(), TrainConfig(steps=3, batch_size=2, log_every=1), progress=False)
     rows = (tmp_path / "log.csv").read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]
+
+
+def _set_fast_eval(model, enabled):
+    for module in model.modules():
+        if hasattr(module, "fast_eval"):
+            module.fast_eval = enabled
+
+
+def _trained_stats_model(cfg, seed=5):
+    torch.manual_seed(seed)
+    model = GraspNetBaseline(cfg)
+    with torch.no_grad():
+        model.train()(_cloud(seed, cfg.num_points))
+    return model.eval()
+
+
+def test_fast_inference_matches_plain_forward():
+    """The eval fast path (split first layer, crop MLP once per used slot, folded BN + fused
+    Linear-ReLU) agrees with the plain eval forward, and bf16 stays close; same decoded grasps."""
+    cfg = DetectorConfig.tiny()
+    model = _trained_stats_model(cfg)
+    cloud = _cloud(6, cfg.num_points)
+    with torch.no_grad():
+        _set_fast_eval(model, False)
+        plain = model(cloud)
+        _set_fast_eval(model, True)
+        fast, folded = model(cloud), fold_batchnorm(model)(cloud)
+        low = fold_batchnorm(model, low_precision=True)(cloud)
+    for key in ("objectness", "view_scores", "angle_scores", "angle_logits", "widths", "tolerances"):
+        torch.testing.assert_close(fast[key], plain[key], atol=1e-5, rtol=1e-5, msg=key)
+        torch.testing.assert_close(folded[key], plain[key], atol=1e-4, rtol=1e-4, msg=key)
+        scale = plain[key].abs().max()
+        assert (low[key] - plain[key]).abs().max() < 0.05 * scale, key
+    a, b = decode(plain, cfg, objectness_only=False)[0], decode(fast, cfg, objectness_only=False)[0]
+    assert np.allclose(a.array, b.array, atol=1e-5)
+
+
+def test_crop_pool_matches_plain_with_sparse_and_full_cylinders(monkeypatch):
+    import grasping.detector as detector
+    from grasping.detector import rotations_from_approach
+
+    cfg = DetectorConfig.tiny()
+    model = _trained_stats_model(cfg, seed=7)
+    blob = np.random.default_rng(9).normal([0.0, 0.0, 0.6], 0.015, (cfg.num_points // 2, 3)).astype(np.float32)
+    points = torch.cat([_cloud(8, cfg.num_points // 2), torch.from_numpy(blob)[None]], dim=1)
+    seeds = torch.cat([points[:, :64] + torch.tensor([0.0, 0.0, 0.5]),  # off the cloud: empty cylinders
+                       points[:, 64:96], points[:, -32:]], dim=1)  # sparse / dense (blob) cylinders
+    views = torch.randint(0, cfg.num_views, (1, 128), generator=torch.Generator().manual_seed(0))
+    rot = rotations_from_approach(-model.views[views], torch.zeros(views.shape))
+    monkeypatch.setattr(detector, "_CROP_ROWS", 200)  # several row chunks
+    with torch.no_grad():
+        fast = model._crop(points, seeds, rot)
+        model.fast_eval = False
+        plain = model._crop(points, seeds, rot)
+    assert fast.shape == (1, 128, len(cfg.depths), cfg.crop_mlp[-1])
+    assert torch.equal(fast[0, 0], fast[0, 1])  # two empty cylinders: both the zero point's feature
+    torch.testing.assert_close(fast, plain, atol=1e-6, rtol=1e-6)

@@ -71,3 +71,91 @@ def test_layers_shapes_and_device():
     fp = FeaturePropagation((32 + 8, 24))
     up = fp(xyz, new_xyz, torch.zeros(2, 512, 8), feat)
     assert up.shape == (2, 512, 24)
+
+
+def _lattice(step, n_side):
+    g = np.arange(n_side, dtype=np.float32) * np.float32(step)
+    x, y, z = np.meshgrid(g, g, g[:3], indexing="ij")
+    return np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+
+
+def test_fps_numpy_and_torch_loops_agree_with_ties():
+    from grasping.pointnet import _fps_torch
+
+    for xyz in (_cloud(2000, 5), _lattice(0.01, 12)):  # a lattice has many equal distances
+        pts = torch.from_numpy(xyz)[None]
+        got = farthest_point_sample(pts, 150)
+        assert got.dtype == torch.int64 and torch.equal(got, _fps_torch(pts, 150))
+        assert np.array_equal(got[0].numpy(), _fps_reference(xyz, 150))
+
+
+@pytest.mark.parametrize("case", ["lattice_at_radius", "dense_cluster", "k_above_n", "duplicates"])
+def test_grid_and_dense_ball_query_match_reference(case):
+    from grasping.pointnet import _dense_ball_query
+
+    rng = np.random.default_rng(7)
+    radius, k = 0.02, 16
+    if case == "lattice_at_radius":  # neighbours exactly one radius away are outside (strict <)
+        xyz = _lattice(radius, 10)
+    elif case == "dense_cluster":  # far more points in a ball than slots, plus sparse outliers
+        xyz = np.concatenate([rng.normal(0, 0.005, (3000, 3)), rng.uniform(-1, 1, (200, 3))]).astype(np.float32)
+    elif case == "k_above_n":
+        xyz, k = _cloud(10, 8), 32
+    else:
+        xyz = np.repeat(_cloud(300, 9), 3, axis=0)
+    centres = np.concatenate([xyz[rng.choice(len(xyz), 64)], rng.uniform(-0.3, 0.3, (16, 3)),
+                              [[3.0, -2.0, 9.0]]]).astype(np.float32)
+    ref = _ball_reference(radius, k, xyz, centres)
+    pts, cen = torch.from_numpy(xyz)[None], torch.from_numpy(centres)[None]
+    assert np.array_equal(ball_query(radius, k, pts, cen)[0].numpy(), ref)
+    assert np.array_equal(_dense_ball_query(radius, k, pts, cen)[0].numpy(), ref)
+
+
+def test_ball_query_chunked_search_is_the_same(monkeypatch):
+    import grasping.pointnet as pointnet
+
+    xyz, centres = _cloud(4000, 10), _cloud(500, 11)
+    whole = ball_query(0.05, 24, torch.from_numpy(xyz)[None], torch.from_numpy(centres)[None])
+    monkeypatch.setattr(pointnet, "_PAIR_BUDGET", 5000)  # many chunks of candidate pairs
+    chunked = ball_query(0.05, 24, torch.from_numpy(xyz)[None], torch.from_numpy(centres)[None])
+    assert torch.equal(whole, chunked)
+    assert np.array_equal(whole[0].numpy(), _ball_reference(0.05, 24, xyz, centres))
+
+
+def _with_statistics(module, *inputs):
+    """Run one training-mode pass (non-trivial BatchNorm running statistics), return in eval mode."""
+    with torch.no_grad():
+        module.train()(*inputs)
+    return module.eval()
+
+
+@pytest.mark.parametrize("with_features", [False, True])
+def test_set_abstraction_eval_path_matches_plain(with_features, monkeypatch):
+    import grasping.pointnet as pointnet
+
+    torch.manual_seed(3)
+    xyz = torch.from_numpy(_cloud(1500, 12) + np.float32(0.6))[None].repeat(2, 1, 1)  # offset: cancellation
+    feats = torch.randn(2, 1500, 8) if with_features else None
+    sa = _with_statistics(SetAbstraction(128, 0.08, 16, (3 + (8 if with_features else 0), 32, 48)), xyz, feats)
+    monkeypatch.setattr(pointnet, "_EVAL_ROWS", 300)  # several chunks of centres
+    with torch.no_grad():
+        fast = sa(xyz, feats)
+        sa.fast_eval = False
+        plain = sa(xyz, feats)
+    assert torch.equal(fast[2], plain[2]) and torch.equal(fast[0], plain[0])
+    torch.testing.assert_close(fast[1], plain[1], atol=1e-5, rtol=1e-5)
+
+
+def test_linear_relu_matches_linear_then_relu():
+    from grasping.pointnet import LinearReLU
+
+    torch.manual_seed(4)
+    linear = torch.nn.Linear(24, 40)
+    x = torch.randn(5, 7, 24)
+    ref = torch.relu(linear(x))
+    fused = LinearReLU(linear)
+    with torch.no_grad():
+        torch.testing.assert_close(fused(x), ref, atol=1e-5, rtol=1e-5)
+        low = fused.to(torch.bfloat16)(x.bfloat16()).float()
+    assert low.shape == ref.shape and (low >= 0).all()
+    torch.testing.assert_close(low, ref.detach(), atol=0.05, rtol=0.05)
