@@ -20,20 +20,18 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 from grasping.collision import ModelFreeCollisionDetector
+from grasping.crop import crop_index, cylinder_members, pool_plain, pool_used_slots
 from grasping.grasp_group import GraspGroup
 from grasping.pointcloud import sample_indices
-from grasping.pointnet import FeaturePropagation, LinearReLU, SetAbstraction, SharedMLP, ball_query, gather_points
+from grasping.pointnet import FeaturePropagation, LinearReLU, SetAbstraction, SharedMLP
 from grasping.views import fibonacci_views
 from transcg.geometry import check_shape
 from transcg.io import atomic_path
 
 GRASP_HEIGHT_M = 0.02
 WIDTH_SCALE_M = 0.1  # the width head predicts width / WIDTH_SCALE_M
-#: (seed, depth, slot) rows per chunk of the eval-mode crop pooling.
-_CROP_ROWS = 16384
 
 
 @dataclass(frozen=True)
@@ -175,59 +173,13 @@ class GraspNetBaseline(nn.Module):
                 "angle_logits": op[..., a:2 * a], "widths": op[..., 2 * a:], "tolerances": self.tolerance(crop)}
 
     def _crop(self, points, seed_xyz, rot) -> torch.Tensor:
-        """CloudCrop: (B,S,D,F) max-pooled features of the first ``crop_nsample`` candidate points
-        (ball-query order) inside each depth's cylinder; empty slots are zero points."""
+        """CloudCrop (:mod:`grasping.crop`): (B,S,D,F) pooled cylinder features."""
         cfg = self.cfg
-        reach = float(np.hypot(cfg.crop_radius, max(max(cfg.depths), -cfg.crop_hmin)))
-        idx = ball_query(reach, cfg.crop_candidates, points, seed_xyz)
-        local = (gather_points(points, idx) - seed_xyz[:, :, None, :]) @ rot  # (B,S,K,3) gripper frame
-        radial = local[..., 1] ** 2 + local[..., 2] ** 2 < cfg.crop_radius ** 2
-        inside = radial[:, :, None, :] & (local[..., 0][:, :, None, :] > cfg.crop_hmin) & \
-            (local[..., 0][:, :, None, :] < self.depth_values[None, None, :, None])  # (B,S,D,K)
+        local, inside = cylinder_members(cfg, points, seed_xyz, rot, crop_index(cfg, points, seed_xyz),
+                                         self.depth_values)
         if self.fast_eval and not self.training and list(cfg.depths) == sorted(set(cfg.depths)):
-            return self._crop_pool_eval(local, inside)
-        k = local.shape[2]
-        order = torch.arange(k, device=points.device, dtype=torch.float32)
-        key = torch.where(inside, order, float(k))
-        first = torch.topk(key, min(cfg.crop_nsample, k), dim=-1, largest=False).values
-        found = first < k
-        pick = torch.where(found, first, torch.zeros_like(first)).long()
-        grouped = torch.gather(local[:, :, None].expand(-1, -1, len(cfg.depths), -1, -1), 3,
-                               pick[..., None].expand(-1, -1, -1, -1, 3))
-        grouped = torch.where(found[..., None], grouped, torch.zeros_like(grouped)) / cfg.crop_radius
-        return self.crop_mlp(grouped).max(dim=3).values  # (B,S,D,F)
-
-    def _crop_pool_eval(self, local: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
-        """The plain crop's result with the MLP run once per candidate slot that some depth uses.
-
-        The cylinders are nested (depths increase), so slot s is pooled for the depths L..Q with
-        L the first depth whose cylinder holds it and Q the last whose first ``crop_nsample``
-        members reach past it: one max per (seed, L, Q) over the slots' features, then per depth
-        a max over the (L, Q) with L <= depth <= Q, and the zero point's feature where a depth
-        has fewer members than slots. Features are >= 0 (ReLU), so 0 is a neutral start.
-        """
-        b, s, d, k = inside.shape
-        n = self.cfg.crop_nsample
-        member = inside.to(torch.int16)
-        count = member.cumsum(-1, dtype=torch.int16)  # members up to and including each slot
-        below = (count - member) < n  # (B,S,D,K): the slot comes before the depth's n-th member
-        levels, reach = member.sum(2, dtype=torch.int16), below.sum(2, dtype=torch.int16)  # D−L, Q+1
-        used = levels + reach > d  # L <= Q
-        seg = (torch.arange(b * s, device=local.device).view(b, s, 1) * d + (d - levels)) * d + reach - 1
-        seg = seg[used]
-        order = torch.argsort(seg, stable=True)
-        seg = seg[order]
-        rows = local[used][order].to(self.crop_mlp.dtype) / self.cfg.crop_radius
-        feat_dim = self.cfg.crop_mlp[-1]
-        out = torch.zeros(b * s * d * d, feat_dim, dtype=self.crop_mlp.dtype, device=local.device)
-        for lo in range(0, len(rows), _CROP_ROWS):
-            feat = self.crop_mlp.net(rows[lo:lo + _CROP_ROWS])
-            out.scatter_reduce_(0, seg[lo:lo + _CROP_ROWS, None].expand(-1, feat_dim), feat, "amax")
-        out = out.view(b, s, d, d, feat_dim)  # [L, Q]
-        pooled = torch.stack([out[:, :, :j + 1, j:].amax(dim=(2, 3)) for j in range(d)], dim=2).float()
-        zero = self.crop_mlp(torch.zeros(1, 3, device=local.device))[0]
-        short = count[..., -1] < n  # (B,S,D): the pool includes empty (zero) slots
-        return torch.where(short[..., None], torch.maximum(pooled, zero), pooled)
+            return pool_used_slots(self.crop_mlp, cfg, local, inside)
+        return pool_plain(self.crop_mlp, cfg, local, inside)
 
     def forward(self, points: torch.Tensor, views: torch.Tensor | None = None) -> dict:
         return self.heads(self.encode(points), views)

@@ -136,7 +136,7 @@ def test_fast_inference_matches_plain_forward():
 
 
 def test_crop_pool_matches_plain_with_sparse_and_full_cylinders(monkeypatch):
-    import grasping.detector as detector
+    import grasping.crop as crop
     from grasping.detector import rotations_from_approach
 
     cfg = DetectorConfig.tiny()
@@ -147,7 +147,7 @@ def test_crop_pool_matches_plain_with_sparse_and_full_cylinders(monkeypatch):
                        points[:, 64:96], points[:, -32:]], dim=1)  # sparse / dense (blob) cylinders
     views = torch.randint(0, cfg.num_views, (1, 128), generator=torch.Generator().manual_seed(0))
     rot = rotations_from_approach(-model.views[views], torch.zeros(views.shape))
-    monkeypatch.setattr(detector, "_CROP_ROWS", 200)  # several row chunks
+    monkeypatch.setattr(crop, "ROWS_PER_CHUNK", 200)  # several row chunks
     with torch.no_grad():
         fast = model._crop(points, seeds, rot)
         model.fast_eval = False
