@@ -66,19 +66,22 @@ def pool_used_slots(mlp: SharedMLP, cfg, local: torch.Tensor, inside: torch.Tens
     count = member.cumsum(-1, dtype=torch.int16)  # members up to and including each slot
     below = (count - member) < n  # (B,S,D,K): the slot comes before the depth's n-th member
     levels, reach = member.sum(2, dtype=torch.int16), below.sum(2, dtype=torch.int16)  # D − L, Q + 1
-    used = levels + reach > d  # L <= Q
-    seg = (torch.arange(b * s, device=local.device).view(b, s, 1) * d + (d - levels)) * d + reach - 1
-    seg = seg[used]
+    used = (levels + reach > d).flatten().nonzero().squeeze(1)  # flat (seed, slot) with L <= Q
+    seg = ((used // k) * d + d - levels.flatten()[used]) * d + reach.flatten()[used] - 1  # (seed, L, Q)
     order = torch.argsort(seg, stable=True)
     seg = seg[order]
-    rows = local[used][order].to(mlp.dtype) / cfg.crop_radius
+    rows = local.reshape(-1, 3).index_select(0, used[order]).to(mlp.dtype) / cfg.crop_radius
     width = cfg.crop_mlp[-1]
     out = torch.zeros(b * s * d * d, width, dtype=mlp.dtype, device=local.device)
     for lo in range(0, len(rows), ROWS_PER_CHUNK):
         feat = mlp.net(rows[lo:lo + ROWS_PER_CHUNK])
         out.scatter_reduce_(0, seg[lo:lo + ROWS_PER_CHUNK, None].expand(-1, width), feat, "amax")
-    out = out.view(b, s, d, d, width)  # [L, Q]
-    pooled = torch.stack([out[:, :, :j + 1, j:].amax(dim=(2, 3)) for j in range(d)], dim=2).float()
+    g = out.view(b, s, d, d, width)  # [L, Q]
+    for q in range(d - 2, -1, -1):  # g[L, q] = max over Q >= q
+        torch.maximum(g[:, :, :, q], g[:, :, :, q + 1], out=g[:, :, :, q])
+    for l in range(1, d):  # then g[L, q] = max over L' <= L as well
+        torch.maximum(g[:, :, l], g[:, :, l - 1], out=g[:, :, l])
+    pooled = torch.diagonal(g, dim1=2, dim2=3).transpose(2, 3).float()  # (B,S,D,F): L <= depth <= Q
     zero = mlp(torch.zeros(1, 3, device=local.device))[0]
     short = count[..., -1] < n  # (B,S,D): the pool includes empty (zero) slots
     return torch.where(short[..., None], torch.maximum(pooled, zero), pooled)

@@ -3,11 +3,11 @@
 Everything works on whatever device its inputs live on. Points are channels-last tensors:
 xyz (B, N, 3) float32 metres, features (B, N, C).
 
-On the CPU the index searches run in NumPy (farthest-point sampling; a uniform-grid ball query
-that only looks at the 27 cells around each centre); elsewhere they are dense torch ops. Both give
-exactly the same indices. In eval mode a set abstraction splits its first layer into a per-point
-and a per-centre term and runs the rest in row chunks; training uses the plain formulation
-(BatchNorm batch statistics are taken over the grouped rows).
+On the CPU the index searches run in NumPy (farthest-point sampling; a ball query on a uniform
+grid of half-radius cells that only looks at the 5×5×5 cells around each centre); elsewhere they
+are dense torch ops. Both give exactly the same indices. In eval mode a set abstraction splits its
+first layer into a per-point and a per-centre term and runs the rest in row chunks; training uses
+the plain formulation (BatchNorm batch statistics are taken over the grouped rows).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ _PREFIX = 4096
 _PAIR_BUDGET = 4_000_000
 #: Grouped rows per chunk of the eval-mode set abstraction (bounds the intermediates).
 _EVAL_ROWS = 16384
+#: oneDNN's fused Linear + ReLU (what torch.compile's CPU backend calls) is available.
 _MKLDNN_LINEAR = hasattr(torch.ops.mkldnn, "_linear_pointwise") and torch.backends.mkldnn.is_available()
 
 
@@ -114,9 +115,9 @@ def ball_query(radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Te
 
 
 def _grid_ball_query(radius: float, k: int, xyz: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """ball_query for one cloud on a uniform grid of cells slightly larger than the radius:
-    the candidates of a centre are the points of its 3×3×3 cells (9 runs of cell-sorted points)."""
-    cell = radius * 1.001  # a point within the radius is never more than one cell away
+    """ball_query for one cloud on a uniform grid of cells of half the radius (a little more):
+    the candidates of a centre are the points of its 5×5×5 cells, 25 runs of cell-sorted points."""
+    cell = radius * 1.001 / 2  # a point within the radius is at most two cells away
     lo = xyz.min(0).astype(np.float64) - cell
     ijk = np.floor((xyz - lo) / cell).astype(np.int64)
     dims = ijk.max(0) + 2
@@ -124,17 +125,16 @@ def _grid_ball_query(radius: float, k: int, xyz: np.ndarray, centres: np.ndarray
     order = np.argsort(key, kind="stable")
     sorted_key, sorted_xyz = key[order], np.ascontiguousarray(xyz[order].T)
     cc = np.clip(np.floor((centres - lo) / cell).astype(np.int64), 0, dims - 1)
-    off = np.array([-1, 0, 1])
-    rows = ((cc[:, 0, None, None] + off[:, None]) * dims[1] + cc[:, 1, None, None] + off).reshape(-1, 9)
-    column = rows * dims[2] + cc[:, 2, None]  # key of the centre's z cell in each of the 9 columns
-    starts = np.searchsorted(sorted_key, column - 1)
-    counts = np.searchsorted(sorted_key, column + 1, side="right") - starts
-    out = np.full((len(centres), k), -1, dtype=np.int64)
+    off = np.arange(-2, 3)
+    rows = ((cc[:, 0, None, None] + off[:, None]) * dims[1] + cc[:, 1, None, None] + off).reshape(len(centres), -1)
+    column = rows * dims[2] + cc[:, 2, None]  # key of the centre's z cell in each of the 25 columns
+    starts = np.searchsorted(sorted_key, column - 2)
+    counts = np.searchsorted(sorted_key, column + 2, side="right") - starts
     per = counts.sum(1)
     chunk = (np.cumsum(per) - per) // _PAIR_BUDGET
     edges = [0, *(np.flatnonzero(np.diff(chunk)) + 1), len(centres)]
-    for s, e in zip(edges[:-1], edges[1:]):
-        _fill_first_in_ball(out[s:e], radius, starts[s:e], counts[s:e], sorted_xyz, order, centres[s:e])
+    out = np.concatenate([_first_in_grid_ball(radius, k, starts[s:e], counts[s:e], sorted_xyz, order, centres[s:e])
+                          for s, e in zip(edges[:-1], edges[1:])])
     for s in range(0, len(centres), 256):  # centres with an empty ball get their nearest point
         missing = s + np.flatnonzero(out[s:s + 256, 0] < 0)
         if len(missing):
@@ -142,9 +142,8 @@ def _grid_ball_query(radius: float, k: int, xyz: np.ndarray, centres: np.ndarray
     return np.where(out >= 0, out, out[:, :1])
 
 
-def _fill_first_in_ball(out, radius, starts, counts, sorted_xyz, order, centres) -> None:
-    """Write into ``out`` (S, k), pre-filled with -1, the index-ordered first in-ball points."""
-    n, k = len(order), out.shape[1]
+def _first_in_grid_ball(radius, k, starts, counts, sorted_xyz, order, centres) -> np.ndarray:
+    """(S, k) int64: each centre's index-ordered first in-ball points among its candidate runs, -1 after."""
     flat = counts.ravel()
     per = counts.sum(1)
     pos = np.repeat(starts.ravel() - (np.cumsum(flat) - flat), flat)
@@ -156,13 +155,15 @@ def _fill_first_in_ball(out, radius, starts, counts, sorted_xyz, order, centres)
         d *= d
         d2 += d
     hit = np.flatnonzero(np.sqrt(d2, out=d2) < radius)
-    pair = np.repeat(np.arange(len(centres), dtype=np.int64), per).take(hit) * n
-    pair += order.take(pos.take(hit))
+    pair = np.repeat(np.arange(len(centres), dtype=np.int64) << 32, per).take(hit)
+    pair |= order.take(pos.take(hit))
     pair.sort()  # by centre, then by point index
-    centre, point = np.divmod(pair, n)
-    rank = np.arange(len(pair)) - np.searchsorted(centre, np.arange(len(centres))).take(centre)
-    keep = np.flatnonzero(rank < k)
-    out[centre.take(keep), rank.take(keep)] = point.take(keep)
+    first = np.searchsorted(pair, np.arange(len(centres) + 1, dtype=np.int64) << 32)
+    slot = np.arange(k)
+    if len(pair) == 0:
+        return np.full((len(centres), k), -1, dtype=np.int64)
+    picked = pair.take(np.minimum(first[:-1, None] + slot, len(pair) - 1)) & 0xFFFFFFFF
+    return np.where(slot < np.diff(first)[:, None], picked, -1)
 
 
 def _dense_ball_query(radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor) -> torch.Tensor:
