@@ -1,7 +1,7 @@
 """Benchmark grasp detection on a 20,000-point cloud: median seconds per stage.
 
   python scripts/bench_grasp.py [--weights runs/grasp_cpu/model.safetensors] [--net full|cpu|tiny]
-                                [--precision fp32 bf16] [--repeats 5] [--threads 2] [--baseline]
+                                [--precision fp32 bf16] [--repeats 5] [--threads 2] [--baseline] [--omp-spin]
 
 Stages: sampling (to the network's input size), network, decoding, collision (model-free, 1 cm
 voxels), NMS. The cloud is a synthetic table scene (ray-cast ground-truth depth, 640×360). Without
@@ -10,10 +10,10 @@ GraspNet-baseline) is timed with every seed decoded (the worst case for collisio
 Every precision given is timed in the same run (so their ratio is from one run). Prints a table per
 precision, then one JSON line (top-level figures: the first precision; all under ``by_precision``).
 
-OpenMP: unless the environment sets ``OMP_WAIT_POLICY``, this script sets it to PASSIVE before
-torch loads. With libgomp's default spin-waiting every parallel op costs a scheduler slice
-(~8 ms) when the other core is busy, which on this shared 2-core machine dominates the time at
-``--threads 2``; run with ``OMP_WAIT_POLICY=ACTIVE`` to see that.
+OpenMP: unless the environment sets ``OMP_WAIT_POLICY`` (or ``--omp-spin`` is given), this script
+sets it to PASSIVE before torch loads. With libgomp's default spin-waiting every parallel op can
+cost a scheduler slice (~8 ms) when the other core is busy, which on this shared 2-core machine
+dominates the time at ``--threads 2``.
 """
 
 from __future__ import annotations
@@ -42,8 +42,9 @@ def main(argv=None) -> None:
     p.add_argument("--precision", nargs="+", default=["fp32", "bf16"], choices=("fp32", "bf16"))
     p.add_argument("--device", default="cpu")
     p.add_argument("--baseline", action="store_true", help="also time the analytic antipodal planner")
+    p.add_argument("--omp-spin", action="store_true", help="keep libgomp's default spin-waiting")
     args = p.parse_args(argv)
-    if "torch" not in sys.modules:  # libgomp reads it once, when torch loads
+    if "torch" not in sys.modules and not args.omp_spin:  # libgomp reads it once, when torch loads
         os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
     import torch
