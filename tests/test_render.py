@@ -216,7 +216,7 @@ def test_bad_camera_input_raises():
 
 
 def test_stratified_spp_rounds_up_to_a_square():
-    assert RenderConfig().samples_per_pixel == 16
+    assert RenderConfig().samples_per_pixel == 12
     assert RenderConfig(spp=10, sampler="stratified").samples_per_pixel == 16
     assert replace(RenderConfig(), quality="preview").samples_per_pixel == 8
 

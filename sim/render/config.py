@@ -9,10 +9,10 @@ _SAMPLERS = ("stratified", "independent")
 #: no caustic speckle) or Mitsuba's plain ``path`` tracer.
 INTEGRATORS = {"transparent_shadows": "transcg_path", "path": "path"}
 #: Quality presets: (samples per pixel, sampler). ``stratified`` rounds spp up to a square.
-#: With transparent shadows 16 spp is less noisy than the plain path tracer at 64 spp (RMSE to each
-#: one's own 512-spp reference 14.5 vs 17.4 on an 8-bit scale, cluttered scene; see DESIGN notes
-#: in sim/render/integrator.py).
-PRESETS = {"default": (16, "independent"), "preview": (8, "independent")}
+#: With transparent shadows 12 spp is less noisy than the plain path tracer at 64 spp (RMSE to each
+#: integrator's own 512-spp reference, 8-bit scale, cluttered scene, 320×180: 15.7 at 12 spp, 14.6 at 16,
+#: vs 17.4 for ``path`` at 64), at a fifth of the cost.
+PRESETS = {"default": (12, "independent"), "preview": (8, "independent")}
 
 
 @dataclass(frozen=True)
@@ -20,7 +20,7 @@ class RenderConfig:
     """How the Mitsuba renderer samples and exposes an image.
 
     Attributes:
-        quality: ``"default"`` (16 spp) or ``"preview"`` (8 spp).
+        quality: ``"default"`` (12 spp) or ``"preview"`` (8 spp).
         spp: samples per pixel; ``None`` takes the preset's value.
         sampler: ``"stratified"`` or ``"independent"``; ``None`` takes the preset's value.
         integrator: ``"transparent_shadows"`` (default) or ``"path"`` (see ``INTEGRATORS``).

@@ -22,6 +22,8 @@ import drjit as dr
 import mitsuba as mi
 
 NAME = "transcg_path"
+#: What a shadow-ray hit needs for a BSDF sample: shading frame and texture coordinates.
+_SHADOW_FLAGS = mi.RayFlags.Minimal | mi.RayFlags.UV | mi.RayFlags.ShadingFrame
 
 
 def _mis(pdf_a, pdf_b):
@@ -52,12 +54,12 @@ class TransparentShadowPath(mi.SamplingIntegrator):
         ctx = mi.BSDFContext(mi.TransportMode.Importance,
                              mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
         T = mi.Spectrum(1.0)
-        crossed = mi.Bool(False)
         ray = si.spawn_ray_to(target)
         active = mi.Bool(active)
+        crossed = mi.Bool(False)
         n = mi.UInt32(0)
         while active:
-            hit = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=False, active=active)
+            hit = scene.ray_intersect(ray, ray_flags=_SHADOW_FLAGS, coherent=False, active=active)
             blocked = active & hit.is_valid()
             bs, weight = hit.bsdf(ray).sample(ctx, hit, 0.5, mi.Point2f(0.5), blocked)
             passes = (blocked & (bs.pdf > 0) & (n < self.shadow_crossings)
