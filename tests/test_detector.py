@@ -119,7 +119,7 @@ def test_fast_inference_matches_plain_forward():
     Linear-ReLU) agrees with the plain eval forward, and bf16 stays close; same decoded grasps."""
     cfg = DetectorConfig.tiny()
     model = _trained_stats_model(cfg)
-    cloud = _cloud(6, cfg.num_points)
+    cloud = torch.cat([_cloud(6, cfg.num_points), _cloud(7, cfg.num_points)])  # a batch of two
     with torch.no_grad():
         _set_fast_eval(model, False)
         plain = model(cloud)
@@ -131,8 +131,8 @@ def test_fast_inference_matches_plain_forward():
         torch.testing.assert_close(folded[key], plain[key], atol=1e-4, rtol=1e-4, msg=key)
         scale = plain[key].abs().max()
         assert (low[key] - plain[key]).abs().max() < 0.05 * scale, key
-    a, b = decode(plain, cfg, objectness_only=False)[0], decode(fast, cfg, objectness_only=False)[0]
-    assert np.allclose(a.array, b.array, atol=1e-5)
+    for a, b in zip(decode(plain, cfg, objectness_only=False), decode(fast, cfg, objectness_only=False)):
+        assert np.allclose(a.array, b.array, atol=1e-5)
 
 
 def test_crop_pool_matches_plain_with_sparse_and_full_cylinders(monkeypatch):
