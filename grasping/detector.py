@@ -130,7 +130,12 @@ class Backbone(nn.Module):
 
 
 class GraspNetBaseline(nn.Module):
-    """The full network. ``forward(points)`` returns a dict of head outputs (see ``heads``)."""
+    """The full network. ``forward(points)`` returns a dict of head outputs (see ``heads``).
+
+    ``fast_eval`` (an attribute, default True; the set-abstraction layers have their own): in eval
+    mode use the faster formulations of the same maths (see :mod:`grasping.pointnet` and
+    :func:`grasping.crop.pool_used_slots`); False gives the plain path that training uses.
+    """
 
     def __init__(self, cfg: DetectorConfig = DetectorConfig()):
         super().__init__()
