@@ -113,11 +113,13 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
         raise ValueError(f"voxel_m must be > 0, got {voxel_m}")
     if len(points) == 0:
         return points.astype(np.float32)
-    keys = np.floor(points / voxel_m).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
+    cells = np.floor(points / voxel_m).astype(np.int64)
+    cells -= cells.min(axis=0)
+    dims = cells.max(axis=0) + 1
+    # one int64 key per voxel, ordered like the (x, y, z) rows: a 1-D unique is ~10x faster
+    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    sums = np.stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts)) for i in range(3)], axis=1)
     return (sums / counts[:, None]).astype(np.float32)
 
 

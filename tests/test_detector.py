@@ -155,3 +155,16 @@ def test_crop_pool_matches_plain_with_sparse_and_full_cylinders(monkeypatch):
     assert fast.shape == (1, 128, len(cfg.depths), cfg.crop_mlp[-1])
     assert torch.equal(fast[0, 0], fast[0, 1])  # two empty cylinders: both the zero point's feature
     torch.testing.assert_close(fast, plain, atol=1e-6, rtol=1e-6)
+
+
+def test_voxel_downsample_averages_each_occupied_voxel():
+    """Known cells: two points share a 1 cm voxel (their mean), one is alone, negative coordinates
+    included; output order follows the voxels' (x, y, z) order."""
+    from grasping.pointcloud import voxel_downsample
+
+    pts = np.array([[0.001, 0.002, 0.003], [0.009, 0.008, 0.007], [-0.015, 0.0, 0.0], [0.0, 0.0, 0.0121]])
+    out = voxel_downsample(pts, 0.01)
+    np.testing.assert_allclose(out, [[-0.015, 0.0, 0.0], [0.005, 0.005, 0.005], [0.0, 0.0, 0.0121]], atol=1e-7)
+    assert out.dtype == np.float32
+    with pytest.raises(ValueError, match="voxel_m"):
+        voxel_downsample(pts, 0.0)
