@@ -111,8 +111,10 @@ def main(argv=None) -> None:
     summary = {"source": args.source, "depth": args.depth, "split": args.split, **summarize(tables)}
     print(f"{args.source}: AP {summary['AP']:.2f}  AP0.8 {summary['AP0.8']:.2f}  AP0.4 {summary['AP0.4']:.2f}  over {summary['views']} views")
     if args.out:
+        from transcg.io import atomic_write_json
+
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({"summary": summary, "scenes": per_scene}, indent=2))
+        atomic_write_json(args.out, {"summary": summary, "scenes": per_scene})
     print(json.dumps({k: v for k, v in summary.items() if k != "AP_per_mu"}))
 
 
