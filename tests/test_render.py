@@ -318,3 +318,19 @@ def test_transparent_shadows_match_the_path_tracer_without_glass():
     path = renderer("path", 64).render_linear(scene, T, K, size, seed=6)
     assert abs(ts.mean() / path.mean() - 1.0) < 0.03
     np.testing.assert_allclose(ts.reshape(-1, 3).mean(0), path.reshape(-1, 3).mean(0), rtol=0.03)
+
+
+def test_frosted_glass_passes_less_light_than_clear_glass_without_the_noise():
+    """A rough dielectric plate scatters part of the light out of the straight line: its
+    transparent shadow lies between the clear plate's and an opaque plate's, and is far smoother
+    than the plain path tracer's estimate of it."""
+    frosted = Material("rough_dielectric", ior=1.5, roughness=0.3)
+    means = {}
+    for name, material in (("clear", GLASS), ("frosted", frosted), ("opaque", WHITE)):
+        renderer, scene, T, K, size, shadow, lit = _shadow_scene(material)
+        img = renderer("transparent_shadows").render_linear(scene, T, K, size, seed=4).mean(axis=2)
+        means[name] = img[shadow].mean()
+        if name == "frosted":
+            path = renderer("path").render_linear(scene, T, K, size, seed=4).mean(axis=2)
+            assert img[shadow].std() < 0.3 * path[shadow].std()
+    assert means["opaque"] < 0.5 * means["frosted"] and means["frosted"] < 0.95 * means["clear"]

@@ -10,7 +10,7 @@ _SAMPLERS = ("stratified", "independent")
 INTEGRATORS = {"transparent_shadows": "transcg_path", "path": "path"}
 #: Quality presets: (samples per pixel, sampler). ``stratified`` rounds spp up to a square.
 #: With transparent shadows 12 spp is less noisy than the plain path tracer at 64 spp (RMSE to each
-#: integrator's own 512-spp reference, 8-bit scale, cluttered scene, 320×180: 15.7 at 12 spp, 14.6 at 16,
+#: integrator's own 512-spp reference, 8-bit scale, cluttered scene, 320×180: 12.8 at 12 spp, 11.7 at 16,
 #: vs 17.4 for ``path`` at 64), at a fifth of the cost.
 PRESETS = {"default": (12, "independent"), "preview": (8, "independent")}
 

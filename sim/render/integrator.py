@@ -4,16 +4,17 @@ Why: in a room lit by area lights, light reaching a diffuse surface through clea
 found by BSDF sampling (next-event shadow rays stop at the glass), so every pixel near or behind a
 glass object collects rare, very bright samples — speckled images at 64 spp that need thousands of
 samples to converge. Production renderers solve this with *transparent shadows*: shadow rays pass
-through smooth dielectric (and perforated, null) surfaces, attenuated by each surface's
-transmission weight (1 − Fresnel reflectance, times any tint), without bending. To keep the
-estimator consistent, emission found by BSDF sampling after a diffuse vertex *and* through a delta
-event is then not counted (the shadow ray already carried it), so caustics are approximated by the
-straight-line attenuated shadow. Everything the camera sees through and in glass (refraction,
-reflections, highlights) is traced exactly as by Mitsuba's ``path`` integrator.
+through transmissive surfaces — smooth and rough dielectrics, perforation holes — without bending,
+each crossing weighted by a transmission-only BSDF sample ((1 − F)·tint for smooth glass, an
+unbiased estimate of the directional transmittance for rough glass).
 
-Shadow rays stop at rough dielectrics (frosted glass), diffuse, plastic and metal surfaces: light
-through frosted glass keeps being found by BSDF sampling and next-event estimation at the frosted
-surface itself, as in the plain path tracer.
+To keep the estimator consistent, events that pass light on (delta events, rough transmission) are
+chained: emission that BSDF sampling finds after a scattering vertex followed only by such events
+is not counted (that vertex's shadow ray carried it), and a rough dielectric does no next-event
+estimation on its transmission side (BSDF sampling finds that light). Caustics are thereby
+approximated by the straight-line attenuated shadow — too bright under frosted glass, whose real
+transmission spreads out of the line. Everything the camera sees through and in glass
+(refraction, reflections, highlights) is traced exactly as by Mitsuba's ``path`` integrator.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import mitsuba as mi
 NAME = "transcg_path"
 #: What a shadow-ray hit needs for a BSDF sample: shading frame and texture coordinates.
 _SHADOW_FLAGS = mi.RayFlags.Minimal | mi.RayFlags.UV | mi.RayFlags.ShadingFrame
+#: Surface events a shadow ray passes through: smooth and rough transmission, perforation holes.
+_PASS_FLAGS = mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.GlossyTransmission | mi.BSDFFlags.Null
 
 
 def _mis(pdf_a, pdf_b):
@@ -46,13 +49,15 @@ class TransparentShadowPath(mi.SamplingIntegrator):
         self.shadow_crossings = int(props.get("shadow_crossings", 8))
 
     @dr.syntax
-    def shadow_transmittance(self, scene, si, target, active):
-        """Transmittance from ``si`` to the point ``target`` through smooth transmissive surfaces.
+    def shadow_transmittance(self, scene, sampler, si, target, active):
+        """Transmittance from ``si`` to the point ``target`` through transmissive surfaces.
 
-        Returns (transmittance spectrum, whether any surface was crossed).
+        Each crossing multiplies by one transmission-only BSDF sample weight: exactly (1 − F)·tint
+        for smooth glass, an unbiased estimate of the directional transmittance of a rough one
+        (whose light is scattered out of the straight line). Returns (transmittance spectrum,
+        whether any surface was crossed).
         """
-        ctx = mi.BSDFContext(mi.TransportMode.Importance,
-                             mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.Null)
+        ctx = mi.BSDFContext(mi.TransportMode.Importance, _PASS_FLAGS)
         T = mi.Spectrum(1.0)
         ray = si.spawn_ray_to(target)
         active = mi.Bool(active)
@@ -61,9 +66,10 @@ class TransparentShadowPath(mi.SamplingIntegrator):
         while active:
             hit = scene.ray_intersect(ray, ray_flags=_SHADOW_FLAGS, coherent=False, active=active)
             blocked = active & hit.is_valid()
-            bs, weight = hit.bsdf(ray).sample(ctx, hit, 0.5, mi.Point2f(0.5), blocked)
+            bs, weight = hit.bsdf(ray).sample(ctx, hit, sampler.next_1d(blocked), sampler.next_2d(blocked), blocked)
             passes = (blocked & (bs.pdf > 0) & (n < self.shadow_crossings)
                       & (mi.has_flag(bs.sampled_type, mi.BSDFFlags.DeltaTransmission)
+                         | mi.has_flag(bs.sampled_type, mi.BSDFFlags.GlossyTransmission)
                          | mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null)))
             T[blocked] = dr.select(passes, T * weight, 0.0)
             crossed |= blocked
@@ -84,27 +90,31 @@ class TransparentShadowPath(mi.SamplingIntegrator):
         valid = mi.Bool(False)
         prev_si = dr.zeros(mi.SurfaceInteraction3f)
         prev_pdf = mi.Float(1.0)
-        prev_delta = mi.Bool(True)
-        diffuse_seen = mi.Bool(False)  # a non-delta vertex before the previous one
+        prev_pass = mi.Bool(True)  # the last event passed light on (delta, or rough transmission)
+        diffuse_seen = mi.Bool(False)  # a scattering vertex before the previous one
         while active:
             si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=depth == 0, active=active)
             valid |= active & si.is_valid() & (depth == 0)
 
-            # Emission hit by BSDF sampling; after diffuse + delta, the transparent shadow has it.
+            # Emission hit by BSDF sampling; after a scattering vertex and passing events, the
+            # transparent shadow ray of that vertex has it already.
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
-            em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_delta)
-            w_hit = dr.select(prev_delta, dr.select(diffuse_seen, 0.0, 1.0), _mis(prev_pdf, em_pdf))
+            em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_pass)
+            w_hit = dr.select(prev_pass, dr.select(diffuse_seen, 0.0, 1.0), _mis(prev_pdf, em_pdf))
             L += beta * w_hit * ds.emitter.eval(si, active)
 
             active_next = active & si.is_valid() & (depth + 1 < self.max_depth)
             bsdf = si.bsdf(ray)
 
-            # Next-event estimation with a transparent shadow ray.
+            # Next-event estimation with a transparent shadow ray. Light through a rough
+            # dielectric is left to BSDF sampling (its transmission passes light on, like glass).
             active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
-            active_em &= ds.pdf != 0.0
-            T, crossed = self.shadow_transmittance(scene, si, ds.p, active_em)
-            bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_em)
+            wo = si.to_local(ds.d)
+            active_em &= (ds.pdf != 0.0) & (~mi.has_flag(bsdf.flags(), mi.BSDFFlags.GlossyTransmission)
+                                            | (wo.z * si.wi.z > 0))
+            T, crossed = self.shadow_transmittance(scene, sampler, si, ds.p, active_em)
+            bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, wo, active_em)
             w_em = dr.select(ds.delta | crossed, 1.0, _mis(ds.pdf, bsdf_pdf))
             L[active_em] += beta * w_em * bsdf_val * em_weight * T
 
@@ -115,8 +125,9 @@ class TransparentShadowPath(mi.SamplingIntegrator):
             beta *= bsdf_weight
             prev_si = dr.detach(si, True)
             prev_pdf = bs.pdf
-            diffuse_seen |= ~prev_delta
-            prev_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            diffuse_seen |= ~prev_pass
+            prev_pass = (mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+                         | mi.has_flag(bs.sampled_type, mi.BSDFFlags.GlossyTransmission))
 
             beta_max = dr.max(mi.unpolarized_spectrum(beta))
             active_next &= beta_max != 0
