@@ -31,8 +31,9 @@ DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (DFNet-completed; nee
               "on identical scenes. Default inpaint: it needs no trained weights (no DFNet weights ship "
               "with the project yet)")
 DETECTOR_HELP = ("analytic (antipodal sampling on the cloud, grasping/baseline.py; needs no training) or "
-                 "learned (GraspNet-baseline network; needs trained weights). Default analytic because no "
-                 "detector weights ship yet")
+                 "learned (GraspNet-baseline network; shipped weights grasping/weights/detector.safetensors, "
+                 "see detector.json there). Default analytic: it scores higher than the shipped network "
+                 "(AP 21.2 vs 13.4 on ground-truth depth)")
 
 
 def build_parser() -> argparse.ArgumentParser:
