@@ -1,5 +1,7 @@
 """The detector network: shapes, decoding, weights round trip, BN folding, training lowers the loss."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -168,3 +170,22 @@ def test_voxel_downsample_averages_each_occupied_voxel():
     assert out.dtype == np.float32
     with pytest.raises(ValueError, match="voxel_m"):
         voxel_downsample(pts, 0.0)
+
+
+def test_shipped_detector_weights_load_and_grasp_the_objects():
+    """The weights in grasping/weights/ are a trained `cpu` network whose grasps on a synthetic
+    table scene sit on the objects, not on the table."""
+    from scipy.spatial import cKDTree
+
+    import grasping
+    from grasping.pointcloud import depth_to_cloud
+    from transcg.geometry import backproject
+
+    detector = GraspDetector.load(Path(grasping.__file__).parent / "weights" / "detector.safetensors")
+    assert detector.model.cfg == DetectorConfig.cpu()
+    K, T = default_camera((640, 360))
+    depth, ids = render_depth(demo_scene(), K, T, (640, 360))
+    grasps = detector.detect(depth_to_cloud(depth, K, CloudConfig(num_points=20000), seed=0), seed=0)
+    assert len(grasps) >= 1
+    distance, _ = cKDTree(backproject(depth, K)[ids > 0]).query(grasps.translations)
+    assert np.all(distance < 0.01)
