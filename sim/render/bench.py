@@ -72,3 +72,40 @@ def format_table(records: list[dict]) -> str:
         cells = " ".join(f"{vals.get(s, float('nan')):>18.3f}" for s in stages)
         lines.append(f"{variant:<13} {scene:<10} {size:<8} {cells}")
     return "\n".join(lines)
+
+
+def noise_study(configs=(("transparent_shadows", 12), ("transparent_shadows", 16), ("path", 64)),
+                size=(320, 180), reference_spp: int = 512, scene_seed: int = 3, scene_type: str = "cluttered",
+                repeats: int = 2) -> list[dict]:
+    """Image noise per (integrator, spp): RMSE to that integrator's own high-spp reference.
+
+    One view of one generated scene; every image is exposed with the gain of the first
+    integrator's reference and compared in 8-bit sRGB, so the figures are comparable across rows.
+
+    Returns:
+        records ``{integrator, spp, rmse8, seconds}`` (means over ``repeats`` seeds; seconds per image).
+    """
+    from sim.render import RenderConfig, Renderer, linear_to_srgb8
+    from sim.scene import make_scene, viewpoint_trajectory
+
+    scene = make_scene(scene_seed, scene_type, "train")
+    T = viewpoint_trajectory(4, radius_m=(0.45, 0.75), rings=4, seed=1)[1]
+    K = D435.scaled_K(*size)
+    references, gain = {}, None
+    for integrator in dict.fromkeys(name for name, _ in configs):
+        r = Renderer(RenderConfig(spp=reference_spp, sampler="independent", integrator=integrator, exposure=1.0))
+        references[integrator] = r.render_linear(scene, T, K, size, seed=10_000)
+        gain = r.exposure_gain(references[integrator]) if gain is None else gain
+    records = []
+    for integrator, spp in configs:
+        r = Renderer(RenderConfig(spp=spp, sampler="independent", integrator=integrator, exposure=1.0))
+        r.render_linear(scene, T, K, size, seed=0)  # JIT warm-up
+        ref8 = linear_to_srgb8(references[integrator] * gain).astype(np.float32)
+        errors, times = [], []
+        for i in range(repeats):
+            t = time.perf_counter()
+            img = r.render_linear(scene, T, K, size, seed=i + 1)
+            times.append(time.perf_counter() - t)
+            errors.append(float(np.sqrt(np.mean((linear_to_srgb8(img * gain).astype(np.float32) - ref8) ** 2))))
+        records.append(dict(integrator=integrator, spp=spp, rmse8=float(np.mean(errors)), seconds=float(np.median(times))))
+    return records

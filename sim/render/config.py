@@ -9,9 +9,8 @@ _SAMPLERS = ("stratified", "independent")
 #: no caustic speckle) or Mitsuba's plain ``path`` tracer.
 INTEGRATORS = {"transparent_shadows": "transcg_path", "path": "path"}
 #: Quality presets: (samples per pixel, sampler). ``stratified`` rounds spp up to a square.
-#: With transparent shadows 12 spp is less noisy than the plain path tracer at 64 spp (RMSE to each
-#: integrator's own 512-spp reference, 8-bit scale, cluttered scene, 320×180: 12.8 at 12 spp, 11.7 at 16,
-#: vs 17.4 for ``path`` at 64), at a fifth of the cost.
+#: With transparent shadows 12 spp is less noisy than the plain path tracer at 64 spp at 0.29×
+#: the time (scripts/bench_render_noise.py: RMSE 9.2 vs 12.5 on the 8-bit scale, cluttered scene).
 PRESETS = {"default": (12, "independent"), "preview": (8, "independent")}
 
 
