@@ -153,6 +153,7 @@ class AttemptRecord:
     width_m: float
     grasp: tuple
     elapsed_s: float
+    contact: str = ""  # the robot contact that stopped a motion ("link <-> body"), if any
 
 
 @dataclass(frozen=True)
@@ -226,7 +227,7 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], np.ndarray | Non
         rec = AttemptRecord(index, state.attempts, bool(result.outcome.success), result.outcome.kind,
                             result.target, result.removed, str(result.outcome.details.get("stage", "")),
                             float(grasp[0]), float(grasp[1]), tuple(float(v) for v in grasp),
-                            time.perf_counter() - start)
+                            time.perf_counter() - start, str(result.outcome.details.get("collision") or ""))
         records.append(rec)
         if on_attempt is not None:
             on_attempt(rec, frame)
@@ -275,7 +276,7 @@ def write_json(path, runs: dict[str, list[ExperimentRecord]], config: dict) -> N
 
 
 CSV_FIELDS = ("run", "experiment", "seed", "attempt", "success", "kind", "stage", "target", "removed",
-              "score", "width_m", "elapsed_s")
+              "score", "width_m", "elapsed_s", "contact")
 
 
 def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
@@ -291,5 +292,5 @@ def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
                                  "stage": a.stage, "target": "" if a.target is None else a.target,
                                  "removed": "" if a.removed is None else a.removed,
                                  "score": f"{a.score:.6g}", "width_m": f"{a.width_m:.6g}",
-                                 "elapsed_s": f"{a.elapsed_s:.3f}"})
+                                 "elapsed_s": f"{a.elapsed_s:.3f}", "contact": a.contact})
     atomic_write_bytes(path, buf.getvalue().encode())

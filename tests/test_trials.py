@@ -43,7 +43,8 @@ class ScriptedTable:
         removed = target if kind == "success" else None
         if removed is not None:
             self.left.remove(removed)
-        return AttemptResult(GraspOutcome(kind == "success", kind, {"stage": "test"}), target, removed)
+        details = {"stage": "test", "collision": f"left_pad <-> obj_{target:03d}" if kind == "collision" else None}
+        return AttemptResult(GraspOutcome(kind == "success", kind, details), target, removed)
 
 
 def test_protocol_until_clear_counts_and_rates():
@@ -55,6 +56,7 @@ def test_protocol_until_clear_counts_and_rates():
     assert (c["num_objects"], c["num_attempts"], c["num_grasped"], c["num_successes"]) == (3, 6, 3, 3)
     assert c["success_rate"] == pytest.approx(3 / 6) and c["completion_rate"] == 1.0
     assert [a.kind for a in exp.attempts] == [k for k, _ in script] and table.captures == 6
+    assert [a.contact for a in exp.attempts[:3]] == ["", "left_pad <-> obj_002", ""]
 
 
 def test_protocol_ends_when_one_object_fails_three_times():
@@ -92,6 +94,7 @@ def test_table_v_json_and_csv_add_up(tmp_path):
     assert data["total"]["success_rate"] == pytest.approx(5 / 6)
     rows = list(csv.DictReader((tmp_path / "r.csv").open()))
     assert len(rows) == 6 and [r["kind"] for r in rows].count("success") == 5
+    assert all(r["contact"] == "" for r in rows)
 
 
 # ----------------------------------------------------------------------------- simulation smoke
