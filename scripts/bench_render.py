@@ -13,30 +13,24 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _cli import image_size  # noqa: E402
 
 
 def _parse() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument("--variants", nargs="+", default=None,
                    help="Mitsuba variants (default: llvm_ad_rgb and scalar_rgb where available)")
-    p.add_argument("--sizes", nargs="+", default=["640x360", "320x240"], help="WxH render sizes")
+    p.add_argument("--sizes", nargs="+", type=image_size, default=[(640, 360), (320, 240)], help="WxH render sizes")
     p.add_argument("--scenes", nargs="+", default=["isolated", "cluttered"], choices=["isolated", "cluttered"])
     p.add_argument("--qualities", nargs="+", default=["default", "preview"], choices=["default", "preview"])
     p.add_argument("--repeats", type=int, default=2, help="viewpoints timed per cell (median)")
     p.add_argument("--seed", type=int, default=0, help="scene seed")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     return p.parse_args()
-
-
-def _sizes(specs) -> list[tuple[int, int]]:
-    out = []
-    for s in specs:
-        try:
-            w, h = (int(v) for v in s.lower().split("x"))
-        except ValueError:
-            raise SystemExit(f"--sizes entries must look like 640x360, got {s!r}") from None
-        out.append((w, h))
-    return out
 
 
 def _default_variants() -> list[str]:
@@ -55,14 +49,14 @@ def main() -> None:
     if args.worker:
         from sim.render.bench import bench_variant
 
-        recs = bench_variant(_sizes(args.sizes), args.scenes, args.qualities, args.repeats, args.seed)
+        recs = bench_variant(args.sizes, args.scenes, args.qualities, args.repeats, args.seed)
         print("RECORDS " + json.dumps(recs))
         return
     from sim.render.bench import format_table
 
     records = []
     for variant in args.variants or _default_variants():
-        cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--sizes", *args.sizes, "--scenes",
+        cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--sizes", *(f"{w}x{h}" for w, h in args.sizes), "--scenes",
                *args.scenes, "--qualities", *args.qualities, "--repeats", str(args.repeats),
                "--seed", str(args.seed)]
         print(f"[bench_render] {variant} ...", file=sys.stderr, flush=True)

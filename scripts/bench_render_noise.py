@@ -15,7 +15,10 @@ import json
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _cli import image_size  # noqa: E402
 
 
 def _config(text: str) -> tuple[str, int]:
@@ -25,19 +28,11 @@ def _config(text: str) -> tuple[str, int]:
     return name, int(spp)
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from None
-    return w, h
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--configs", nargs="+", type=_config,
                    default=[("transparent_shadows", 12), ("transparent_shadows", 16), ("path", 64)])
-    p.add_argument("--size", type=_size, default=(320, 180))
+    p.add_argument("--size", type=image_size, default=(320, 180))
     p.add_argument("--reference-spp", type=int, default=512)
     p.add_argument("--repeats", type=int, default=2)
     args = p.parse_args()

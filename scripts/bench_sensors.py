@@ -13,12 +13,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
+from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-def _size(text: str) -> tuple[int, int]:
-    w, h = text.lower().split("x")
-    return int(w), int(h)
+from _cli import image_size  # noqa: E402
 
 
 def _sensor(name: str, ir_size, spp: int):
@@ -60,10 +61,10 @@ def run(sensors, sizes, repeats: int, ir_size, spp: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--sizes", nargs="+", type=_size, default=[(640, 360), (320, 180)])
+    parser.add_argument("--sizes", nargs="+", type=image_size, default=[(640, 360), (320, 180)])
     parser.add_argument("--sensors", nargs="+", default=["stereo", "stereo_straight", "tof"],
                         choices=["stereo", "stereo_straight", "tof"])
-    parser.add_argument("--ir-size", type=_size, default=(640, 360))
+    parser.add_argument("--ir-size", type=image_size, default=(640, 360))
     parser.add_argument("--spp", type=int, default=4)
     args = parser.parse_args()
     res = run(args.sensors, args.sizes, args.repeats, args.ir_size, args.spp)

@@ -22,7 +22,11 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _cli import image_size  # noqa: E402
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (DFNet-completed; needs weights from "
@@ -48,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", default="d435", choices=("d435", "l515", "ideal"),
                    help="sensor model: D435-like active stereo, L515-like ToF, or ideal (exact depth)")
     p.add_argument("--quality", default="preview", choices=("preview", "default"), help="render quality")
-    p.add_argument("--image-size", default="320x180", help="camera image WxH (default 320x180)")
+    p.add_argument("--image-size", type=image_size, default=(320, 180), help="camera image WxH (default 320x180)")
     p.add_argument("--split", default="test", choices=("train", "test"), help="object set (default test)")
     p.add_argument("--objects-dir", help="folder of your own meshes (OBJ/STL/PLY, metres) to use as the objects")
     p.add_argument("--real-config", help="envs.real config file (JSON/YAML) for --backend real")
@@ -65,15 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
 def options_from_args(args):
     from envs.run_trials import TrialsOptions, parse_count
 
-    try:
-        w, h = (int(v) for v in args.image_size.lower().split("x"))
-    except ValueError:
-        raise SystemExit(f"--image-size must be WxH, e.g. 320x180, got {args.image_size!r}") from None
     return TrialsOptions(
         experiments=args.experiments, objects=parse_count(args.objects), seed=args.seed,
         depths=tuple(d.strip() for d in args.depth.split(",") if d.strip()), detector=args.detector,
         backend=args.backend, physics=args.physics, camera=args.camera, quality=args.quality,
-        image_size=(w, h), split=args.split, objects_dir=args.objects_dir, real_config=args.real_config,
+        image_size=args.image_size, split=args.split, objects_dir=args.objects_dir, real_config=args.real_config,
         execute=args.execute, dfnet_weights=args.dfnet_weights, detector_weights=args.detector_weights,
         strip_dir=args.strip)
 
