@@ -27,6 +27,7 @@ from grasping.grasp_group import GraspGroup
 from grasping.pointcloud import sample_indices
 from grasping.pointnet import FeaturePropagation, LinearReLU, SetAbstraction, SharedMLP
 from grasping.views import fibonacci_views
+from transcg.cpu import resolve_precision
 from transcg.geometry import check_shape
 from transcg.io import atomic_path
 
@@ -227,10 +228,9 @@ class GraspDetector:
     def __init__(self, model: GraspNetBaseline | None = None, device: str | torch.device | None = None,
                  collision_voxel_m: float = 0.01, nms: bool = True, collision: bool = True,
                  precision: str = "fp32", objectness_only: bool = True):
-        if precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
         self.device = torch.device(device) if device is not None else torch.device(
             "cuda" if torch.cuda.is_available() else "cpu")
+        precision = resolve_precision(precision, self.device)
         self.model = (model or GraspNetBaseline()).to(self.device).eval()
         self.collision_voxel_m, self.use_nms, self.use_collision = collision_voxel_m, nms, collision
         self.precision, self.objectness_only = precision, objectness_only

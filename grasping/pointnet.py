@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import nn
+from transcg.cpu import fused_ops_run
 
 #: Centroids handled per chunk in the dense ball query (bounds memory at chunk·N floats).
 _QUERY_CHUNK = 512
@@ -24,8 +25,6 @@ _PREFIX = 4096
 _PAIR_BUDGET = 4_000_000
 #: Grouped rows per chunk of the eval-mode set abstraction (bounds the intermediates).
 _EVAL_ROWS = 16384
-#: oneDNN's fused Linear + ReLU (what torch.compile's CPU backend calls) is available.
-_MKLDNN_LINEAR = hasattr(torch.ops.mkldnn, "_linear_pointwise") and torch.backends.mkldnn.is_available()
 
 
 def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
@@ -288,7 +287,7 @@ class LinearReLU(nn.Module):
         self.bias = nn.Parameter(bias.detach().clone().to(self.weight), requires_grad=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.device.type == "cpu" and _MKLDNN_LINEAR and x.dtype in (torch.float32, torch.bfloat16):
+        if x.device.type == "cpu" and fused_ops_run(x.dtype):
             shape = x.shape
             out = torch.ops.mkldnn._linear_pointwise(x.reshape(-1, shape[-1]), self.weight, self.bias, "relu", [], "")
             return out.reshape(*shape[:-1], out.shape[-1])

@@ -3,6 +3,8 @@
 import pytest
 import torch
 
+from transcg.cpu import cpu_features
+
 
 @pytest.fixture(scope="module")
 def one_torch_thread():
@@ -11,3 +13,21 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+#: Marks a test of a bf16 fast path: it runs where oneDNN has bf16 and is skipped (with the reason
+#: the CPU gives) where it has not; the fp32 fallback of the same code is tested everywhere.
+requires_bf16 = pytest.mark.skipif(not cpu_features().bf16, reason=cpu_features().missing_bf16() or "no bf16")
+
+
+@pytest.fixture
+def without_fast_cpu_paths(monkeypatch):
+    """Make :mod:`transcg.cpu` report an AVX2-class CPU with no bf16 and no fused oneDNN ops."""
+    import dataclasses
+
+    from transcg import cpu
+
+    real = cpu.cpu_features()
+    plain = dataclasses.replace(real, bf16=False, bf16_native=False, fused_fp32=False, onednn_isa="AVX2")
+    monkeypatch.setattr(cpu, "cpu_features", lambda: plain)
+    return plain

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import requires_bf16
 from grasping.dataset import GraspTrainingSet, build_scene_labels, collate, make_view_sample, save_view_sample
 from grasping.detector import DetectorConfig, GraspDetector, GraspNetBaseline, decode, fold_batchnorm
 from grasping.labels import LabelConfig
@@ -127,14 +128,36 @@ def test_fast_inference_matches_plain_forward():
         plain = model(cloud)
         _set_fast_eval(model, True)
         fast, folded = model(cloud), fold_batchnorm(model)(cloud)
-        low = fold_batchnorm(model, low_precision=True)(cloud)
-    for key in ("objectness", "view_scores", "angle_scores", "angle_logits", "widths", "tolerances"):
+    for key in _OUTPUT_KEYS:
         torch.testing.assert_close(fast[key], plain[key], atol=1e-5, rtol=1e-5, msg=key)
         torch.testing.assert_close(folded[key], plain[key], atol=1e-4, rtol=1e-4, msg=key)
-        scale = plain[key].abs().max()
-        assert (low[key] - plain[key]).abs().max() < 0.05 * scale, key
     for a, b in zip(decode(plain, cfg, objectness_only=False), decode(fast, cfg, objectness_only=False)):
         assert np.allclose(a.array, b.array, atol=1e-5)
+
+
+_OUTPUT_KEYS = ("objectness", "view_scores", "angle_scores", "angle_logits", "widths", "tolerances")
+
+
+def test_folded_detector_without_onednn_fused_ops_matches_plain(without_fast_cpu_paths):
+    cfg = DetectorConfig.tiny()
+    model = _trained_stats_model(cfg)
+    cloud = _cloud(6, cfg.num_points)
+    with torch.no_grad():
+        plain, folded = model(cloud), fold_batchnorm(model)(cloud)
+    for key in _OUTPUT_KEYS:
+        torch.testing.assert_close(folded[key], plain[key], atol=1e-4, rtol=1e-4, msg=key)
+    assert GraspDetector(model, device="cpu", precision="auto").precision == "fp32"
+
+
+@requires_bf16
+def test_bf16_detector_close_to_fp32():
+    cfg = DetectorConfig.tiny()
+    model = _trained_stats_model(cfg)
+    cloud = _cloud(6, cfg.num_points)
+    with torch.no_grad():
+        plain, low = model(cloud), fold_batchnorm(model, low_precision=True)(cloud)
+    for key in _OUTPUT_KEYS:
+        assert (low[key] - plain[key]).abs().max() < 0.05 * plain[key].abs().max(), key
 
 
 def test_crop_pool_matches_plain_with_sparse_and_full_cylinders(monkeypatch):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import requires_bf16
 from transcg.infer import DepthCompleter, DepthInputError, default_weights_path
 from transcg.model import DFNet, save_weights
 
@@ -92,6 +93,7 @@ def test_weights_file_and_default(tmp_path):
             DepthCompleter(device="cpu")
 
 
+@requires_bf16
 def test_bf16_close_to_fp32():
     torch.manual_seed(2)
     model = DFNet(hidden=16, num_layers=2, growth=4)
@@ -99,3 +101,21 @@ def test_bf16_close_to_fp32():
     fp32 = DepthCompleter(model=model, device="cpu", precision="fp32", image_size=(64, 48)).complete(rgb, depth)
     bf16 = DepthCompleter(model=model, device="cpu", precision="bf16", image_size=(64, 48)).complete(rgb, depth)
     assert np.abs(bf16 - fp32).max() < 0.05 * np.abs(fp32).max() + 1e-3
+
+
+def test_explicit_bf16_without_cpu_support_is_a_clear_error(without_fast_cpu_paths):
+    from transcg.cpu import UnsupportedPrecisionError
+
+    model = DFNet(hidden=16, num_layers=2, growth=4)
+    with pytest.raises(UnsupportedPrecisionError, match="ONEDNN_MAX_CPU_ISA=AVX2"):
+        DepthCompleter(model=model, device="cpu", precision="bf16", image_size=(64, 48))
+
+
+def test_auto_precision_falls_back_to_fp32_with_fp32_results(without_fast_cpu_paths):
+    torch.manual_seed(2)
+    model = DFNet(hidden=16, num_layers=2, growth=4)
+    rgb, depth = _images(48, 64)
+    auto = DepthCompleter(model=model, device="cpu", precision="auto", image_size=(64, 48))
+    assert auto.precision == "fp32"
+    fp32 = DepthCompleter(model=model, device="cpu", precision="fp32", image_size=(64, 48))
+    np.testing.assert_array_equal(auto.complete(rgb, depth), fp32.complete(rgb, depth))

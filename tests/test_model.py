@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import requires_bf16
 from transcg.fast import build_inference_model, fold_batchnorm
 from transcg.loss import DFNetLoss, LossConfig, depth_loss
 from transcg.model import DFNet, count_parameters, load_dfnet, save_weights
@@ -67,14 +68,16 @@ def test_weights_round_trip(tmp_path):
         load_dfnet(tmp_path / "missing.safetensors")
 
 
-def test_fold_batchnorm_and_bf16_match_fp32():
+def _model_with_stats(rgb, depth):
     torch.manual_seed(0)
     model = DFNet()
     model.train()
-    rgb, depth = _inputs(2, 48, 64)
     with torch.no_grad():
         model(rgb, depth)  # populate BatchNorm running stats
-    model.eval()
+    return model.eval()
+
+
+def _check_fp32_fast_path(model, rgb, depth):
     with torch.inference_mode():
         ref = model(rgb, depth)
         torch.testing.assert_close(fold_batchnorm(model)(rgb, depth), ref, atol=1e-4, rtol=1e-4)
@@ -82,6 +85,27 @@ def test_fold_batchnorm_and_bf16_match_fp32():
         torch.testing.assert_close(fused(rgb, depth), ref, atol=1e-4, rtol=1e-4)
         odd = _inputs(1, 37, 50, seed=3)
         torch.testing.assert_close(fused(*odd), model(*odd), atol=1e-4, rtol=1e-4)
+
+
+def test_fold_batchnorm_and_fused_fp32_match_eager():
+    rgb, depth = _inputs(2, 48, 64)
+    _check_fp32_fast_path(_model_with_stats(rgb, depth), rgb, depth)
+
+
+def test_fp32_fast_path_without_onednn_fused_ops_matches_eager(without_fast_cpu_paths):
+    """On a CPU without oneDNN's fused ops the same modules run plain conv + ReLU: same output."""
+    rgb, depth = _inputs(2, 48, 64)
+    model = _model_with_stats(rgb, depth)
+    assert build_inference_model(model, "auto").dtype == torch.float32
+    _check_fp32_fast_path(model, rgb, depth)
+
+
+@requires_bf16
+def test_bf16_fast_path_close_to_fp32():
+    rgb, depth = _inputs(2, 48, 64)
+    model = _model_with_stats(rgb, depth)
+    with torch.inference_mode():
+        ref = model(rgb, depth)
         bf16 = build_inference_model(model, "bf16")(rgb, depth)
     assert bf16.dtype == torch.float32
     assert (bf16 - ref).abs().max() < 0.05 * ref.abs().max() + 1e-3

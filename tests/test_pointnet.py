@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import requires_bf16
 from grasping.pointnet import (FeaturePropagation, SetAbstraction, ball_query, farthest_point_sample,
                                three_interpolate, three_nn)
 
@@ -146,16 +147,31 @@ def test_set_abstraction_eval_path_matches_plain(with_features, monkeypatch):
     torch.testing.assert_close(fast[1], plain[1], atol=1e-5, rtol=1e-5)
 
 
-def test_linear_relu_matches_linear_then_relu():
+def _linear_relu_case():
     from grasping.pointnet import LinearReLU
 
     torch.manual_seed(4)
     linear = torch.nn.Linear(24, 40)
     x = torch.randn(5, 7, 24)
-    ref = torch.relu(linear(x))
-    fused = LinearReLU(linear)
+    return LinearReLU(linear), x, torch.relu(linear(x)).detach()
+
+
+def test_linear_relu_matches_linear_then_relu():
+    fused, x, ref = _linear_relu_case()
     with torch.no_grad():
         torch.testing.assert_close(fused(x), ref, atol=1e-5, rtol=1e-5)
+
+
+def test_linear_relu_without_onednn_fused_ops_matches(without_fast_cpu_paths):
+    fused, x, ref = _linear_relu_case()
+    with torch.no_grad():
+        torch.testing.assert_close(fused(x), ref, atol=1e-5, rtol=1e-5)
+
+
+@requires_bf16
+def test_linear_relu_bf16_close_to_fp32():
+    fused, x, ref = _linear_relu_case()
+    with torch.no_grad():
         low = fused.to(torch.bfloat16)(x.bfloat16()).float()
     assert low.shape == ref.shape and (low >= 0).all()
-    torch.testing.assert_close(low, ref.detach(), atol=0.05, rtol=0.05)
+    torch.testing.assert_close(low, ref, atol=0.05, rtol=0.05)

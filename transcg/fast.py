@@ -6,43 +6,20 @@ metres). The maths is unchanged; only the arithmetic precision and memory layout
 metrics must match fp32 (``scripts/bench_dfnet.py`` checks that they do within 1 %).
 
 Precisions: ``"fp32"`` (reference), ``"bf16"`` (bf16 weights and activations; fast on CPUs with
-AMX and on recent GPUs), ``"auto"`` (bf16 where the hardware has native bf16 matrix units:
-a CPU with AMX or a CUDA GPU with compute capability >= 8, else fp32).
+AMX and on recent GPUs), ``"auto"`` (bf16 where the hardware has native bf16 arithmetic:
+a CPU with AMX or AVX512_BF16 (see :mod:`transcg.cpu`) or a CUDA GPU with compute capability >= 8,
+else fp32). On CPUs without oneDNN's fused ops (or without bf16) the same modules run plain ops.
 """
 
 from __future__ import annotations
 
 import copy
-import functools
-from pathlib import Path
 
 import torch
 from torch import nn
 
+from transcg.cpu import fused_ops_run, resolve_precision
 from transcg.model import DFNet
-
-PRECISIONS = ("auto", "fp32", "bf16")
-
-
-@functools.lru_cache(maxsize=1)
-def cpu_has_amx() -> bool:
-    """True when this (Linux) CPU advertises AMX bf16 tiles (``amx_bf16`` in /proc/cpuinfo)."""
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return " amx_bf16" in text or "\tamx_bf16" in text
-
-
-def resolve_precision(precision: str, device: torch.device) -> str:
-    """Map ``"auto"`` to ``"bf16"`` or ``"fp32"`` for ``device``; validate the name."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-    if precision != "auto":
-        return precision
-    if device.type == "cuda":
-        return "bf16" if torch.cuda.get_device_capability(device)[0] >= 8 else "fp32"
-    return "bf16" if device.type == "cpu" and cpu_has_amx() else "fp32"
 
 
 def fold_batchnorm(model: nn.Module) -> nn.Module:
@@ -80,10 +57,6 @@ class OffsetOutputConv(nn.Module):
         return torch.nn.functional.conv2d(x, self.weight, self.bias).float() + self.correction
 
 
-def _mkldnn_pointwise_available() -> bool:
-    return hasattr(torch.ops.mkldnn, "_convolution_pointwise") and torch.backends.mkldnn.is_available()
-
-
 class ConvReLU(nn.Module):
     """Conv2d followed by ReLU as one oneDNN call (post-op fusion) on CPU; plain ops elsewhere."""
 
@@ -92,10 +65,9 @@ class ConvReLU(nn.Module):
         self.weight = nn.Parameter(conv.weight.detach().clone(), requires_grad=False)
         self.bias = nn.Parameter(conv.bias.detach().clone(), requires_grad=False)
         self.stride, self.padding = list(conv.stride), list(conv.padding)
-        self.mkldnn = _mkldnn_pointwise_available()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.mkldnn and x.device.type == "cpu":
+        if x.device.type == "cpu" and fused_ops_run(x.dtype):
             return torch.ops.mkldnn._convolution_pointwise(
                 x, self.weight, self.bias, self.padding, self.stride, [1, 1], 1, "relu", [], "")
         return torch.relu_(torch.nn.functional.conv2d(x, self.weight, self.bias, self.stride, self.padding))

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from transcg.fast import build_inference_model, resolve_precision
+from transcg.cpu import resolve_precision
+from transcg.fast import build_inference_model
 from transcg.model import DFNet, load_dfnet
 
 #: The network's working size (width, height), as in the paper.

@@ -1,0 +1,181 @@
+"""The one place that knows this CPU: which fast paths are safe and fast here.
+
+Machines of this project's kind have been Intel Xeons with AVX-512 and AMX and AMD EPYCs with AVX2
+only. oneDNN refuses bf16 convolutions and inner products on the latter ("could not create a
+primitive descriptor"), and where bf16 exists without native bf16 instructions (AVX-512 BW only) it
+is emulated and slower than fp32. So every fast path in ``transcg`` and ``grasping`` asks
+:func:`cpu_features` instead of assuming:
+
+- ``bf16``: oneDNN runs bf16 convolutions and Linear (probed with a tiny op of each);
+- ``bf16_native``: and the CPU does bf16 arithmetic in hardware (AMX tiles or AVX512_BF16), so a
+  bf16 path is actually faster; this is what ``precision="auto"`` needs;
+- ``fused_fp32``: oneDNN's fused conv/linear + ReLU ops run in fp32 (probed).
+
+The answers are computed once per process. ``ONEDNN_MAX_CPU_ISA`` and ``ATEN_CPU_CAPABILITY``
+restrict a bigger CPU to a smaller instruction set (CI uses ``AVX2`` to test the fallbacks on a
+Xeon); both are honoured because the probes run through the restricted libraries.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+#: oneDNN ISA names (``ONEDNN_MAX_CPU_ISA``) at or above which bf16 runs in hardware.
+_ONEDNN_NATIVE_BF16_ISAS = ("ALL", "AVX512_CORE_BF16", "AVX512_CORE_FP16", "AVX512_CORE_AMX",
+                            "AVX512_CORE_AMX_FP16", "AVX10_1_512", "AVX10_1_512_AMX", "AVX10_1_512_AMX_FP16",
+                            "AVX10_2_512", "AVX10_2_512_AMX_2")
+
+
+#: Precision names every fast path accepts.
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+class UnsupportedPrecisionError(RuntimeError):
+    """A precision was asked for explicitly that this CPU cannot run."""
+
+
+@dataclass(frozen=True)
+class CpuFeatures:
+    """What this process's CPU (as restricted by the environment) can run.
+
+    Attributes:
+        capability: ATen's vector ISA, ``torch.backends.cpu.get_cpu_capability()`` ("AVX512",
+            "AVX2", "DEFAULT", ...).
+        flags: the relevant /proc/cpuinfo flags found (avx2, avx512f, avx512_bf16, amx_bf16, ...).
+        onednn_isa: the value of ``ONEDNN_MAX_CPU_ISA`` ("" when unset).
+        bf16: oneDNN bf16 convolution and Linear both run (probe).
+        bf16_native: ``bf16`` and hardware bf16 (AMX or AVX512_BF16) not masked by the environment.
+        fused_fp32: oneDNN fused conv+ReLU and Linear+ReLU run in fp32 (probe).
+    """
+
+    capability: str
+    flags: tuple[str, ...]
+    onednn_isa: str
+    bf16: bool
+    bf16_native: bool
+    fused_fp32: bool
+
+    @property
+    def amx(self) -> bool:
+        return "amx_bf16" in self.flags and self.bf16_native
+
+    def missing_bf16(self) -> str:
+        """Human-readable reason why bf16 is unavailable ("" if it is available natively)."""
+        if self.bf16_native:
+            return ""
+        if self.onednn_isa and self.onednn_isa.upper() not in _ONEDNN_NATIVE_BF16_ISAS:
+            return f"ONEDNN_MAX_CPU_ISA={self.onednn_isa} masks the CPU's bf16 instructions"
+        if self.bf16:
+            return ("this CPU has no AMX (amx_bf16) or AVX512_BF16 instructions; oneDNN would only "
+                    "emulate bf16, slower than fp32")
+        return ("this CPU lacks the instruction sets oneDNN needs for bf16 convolutions and matrix "
+                "multiplies (AMX amx_bf16, AVX512_BF16, or at least AVX-512 BW/VL/DQ or AVX-NE-CONVERT); "
+                f"found: {', '.join(self.flags) or 'none of them'}")
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (benches print it)."""
+        return {"cpu_capability": self.capability, "bf16": self.bf16, "bf16_native": self.bf16_native,
+                "amx": self.amx, "fused_fp32": self.fused_fp32, "onednn_max_cpu_isa": self.onednn_isa}
+
+
+_FLAGS_OF_INTEREST = ("avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512_bf16",
+                      "avx_ne_convert", "amx_tile", "amx_bf16")
+
+
+def _cpuinfo_flags() -> tuple[str, ...]:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return ()
+    line = next((ln for ln in text.splitlines() if ln.startswith("flags")), "")
+    present = set(line.split(":", 1)[-1].split())
+    return tuple(f for f in _FLAGS_OF_INTEREST if f in present)
+
+
+def _probe(fn) -> bool:
+    try:
+        with torch.inference_mode():
+            fn()
+        return True
+    except (RuntimeError, NotImplementedError):
+        return False
+
+
+def _bf16_ops() -> None:
+    x = torch.ones(1, 4, 6, 6, dtype=torch.bfloat16)
+    torch.nn.functional.conv2d(x, torch.ones(4, 4, 3, 3, dtype=torch.bfloat16), padding=1)
+    a = torch.ones(5, 8, dtype=torch.bfloat16)
+    w, b = torch.ones(4, 8, dtype=torch.bfloat16), torch.zeros(4, dtype=torch.bfloat16)
+    torch.nn.functional.linear(a, w, b)
+    if hasattr(torch.ops.mkldnn, "_linear_pointwise"):
+        torch.ops.mkldnn._linear_pointwise(a, w, b, "relu", [], "")
+
+
+def _fused_fp32_ops() -> None:
+    if not torch.backends.mkldnn.is_available():
+        raise RuntimeError("no oneDNN")
+    x = torch.ones(1, 4, 6, 6)
+    torch.ops.mkldnn._convolution_pointwise(x, torch.ones(4, 4, 3, 3), torch.zeros(4), [1, 1], [1, 1], [1, 1], 1,
+                                            "relu", [], "")
+    torch.ops.mkldnn._linear_pointwise(torch.ones(5, 8), torch.ones(4, 8), torch.zeros(4), "relu", [], "")
+
+
+@functools.cache
+def cpu_features() -> CpuFeatures:
+    """This process's :class:`CpuFeatures` (probed once, then cached)."""
+    flags = _cpuinfo_flags()
+    isa = os.environ.get("ONEDNN_MAX_CPU_ISA", os.environ.get("DNNL_MAX_CPU_ISA", "")).strip()
+    bf16 = _probe(_bf16_ops)
+    hardware = "amx_bf16" in flags or "avx512_bf16" in flags
+    unmasked = not isa or isa.upper() in _ONEDNN_NATIVE_BF16_ISAS
+    aten = torch.backends.cpu.get_cpu_capability()
+    return CpuFeatures(capability=aten, flags=flags, onednn_isa=isa, bf16=bf16,
+                       bf16_native=bf16 and hardware and unmasked and aten != "DEFAULT",
+                       fused_fp32=_probe(_fused_fp32_ops))
+
+
+def fused_ops_run(dtype: torch.dtype) -> bool:
+    """True when oneDNN's fused conv/linear + ReLU ops run here for tensors of ``dtype``."""
+    features = cpu_features()
+    if dtype == torch.float32:
+        return features.fused_fp32
+    return dtype == torch.bfloat16 and features.bf16 and features.fused_fp32
+
+
+def resolve_cpu_precision(precision: str) -> str:
+    """``"auto"`` -> "bf16" where bf16 is native here, else "fp32"; "fp32" stays; "bf16" is checked.
+
+    Raises:
+        ValueError: an unknown precision name.
+        UnsupportedPrecisionError: "bf16" asked for on a CPU whose oneDNN cannot run it. Where it
+            runs only emulated (no AMX/AVX512_BF16) it is allowed with a warning: it is slower.
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    features = cpu_features()
+    if precision == "auto":
+        return "bf16" if features.bf16_native else "fp32"
+    if precision == "bf16" and not features.bf16:
+        raise UnsupportedPrecisionError(f"precision='bf16' is not available on this CPU: {features.missing_bf16()}. "
+                                        f"Use precision='auto' or 'fp32'.")
+    if precision == "bf16" and not features.bf16_native:
+        warnings.warn(f"precision='bf16' runs emulated here ({features.missing_bf16()})", RuntimeWarning, stacklevel=2)
+    return precision
+
+
+def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str:
+    """:func:`resolve_cpu_precision` on a CPU; on CUDA "auto" is bf16 from compute capability 8."""
+    device = torch.device(device)
+    if device.type != "cuda":
+        return resolve_cpu_precision(precision)
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if precision != "auto":
+        return precision
+    return "bf16" if torch.cuda.get_device_capability(device)[0] >= 8 else "fp32"
