@@ -26,11 +26,16 @@ class MotionResult:
         collision: a description of the first unexpected contact (e.g. ``"wrist_3 ↔ table"``),
             or ``None`` if there was none.
         message: free text for logs (why a motion stopped early).
+        peak_force_n: largest summed external contact force seen during the motion, newtons
+            (0 where the device cannot tell).
+        contacts: the ``"link <-> body"`` pairs touched during the motion (empty where unknown).
     """
 
     completed: bool
     collision: str | None = None
     message: str = ""
+    peak_force_n: float = 0.0
+    contacts: tuple = ()
 
 
 @dataclass(frozen=True)

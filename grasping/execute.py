@@ -176,6 +176,14 @@ def _wait(rig: Rig, duration_s: float) -> None:
         time.sleep(duration_s)
 
 
+def _note_contacts(details: dict, result: MotionResult) -> dict:
+    """``details`` with the motion's peak contact force (N) and touched bodies folded in."""
+    seen = list(details.get("contacts", ()))
+    seen += [c for c in result.contacts if c not in seen]
+    return {**details, "peak_force_n": max(float(details.get("peak_force_n", 0.0)), result.peak_force_n),
+            "contacts": tuple(seen)}
+
+
 def _fail_motion(stage: str, result: MotionResult, details: dict, collision_kind: str,
                  other_kind: str) -> GraspOutcome:
     details = {**details, "stage": stage, "motion": result.message, "collision": result.collision}
@@ -206,9 +214,11 @@ def execute_grasp(rig: Rig, grasp, frame: str = "camera", config: ExecuteConfig 
     T_pre = T_goal @ _trans_x(-config.pregrasp_m)
     _preshape(rig, width, config)
     res = rig.arm.move_linear(T_base_world @ T_pre, config.transit_speed_mps, config.accel_mps2)
+    details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("pregrasp", res, details, "collision", "unreachable")
     res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
+    details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("approach", res, details, "collision", "unreachable")
     closed_width = rig.gripper.close(config.force_n, config.close_speed_mps)
@@ -219,6 +229,7 @@ def execute_grasp(rig: Rig, grasp, frame: str = "camera", config: ExecuteConfig 
     T_lift = T_goal.copy()
     T_lift[2, 3] += config.lift_m
     res = rig.arm.move_linear(T_base_world @ T_lift, config.approach_speed_mps, config.accel_mps2)
+    details = _note_contacts(details, res)
     if res.collision:
         return _fail_motion("lift", res, details, "collision", "slipped")
     if not rig.gripper.is_holding():

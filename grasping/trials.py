@@ -154,6 +154,8 @@ class AttemptRecord:
     grasp: tuple
     elapsed_s: float
     contact: str = ""  # the robot contact that stopped a motion ("link <-> body"), if any
+    peak_force_n: float = 0.0  # largest summed external contact force of the attempt, newtons
+    bodies: str = ""  # every "link <-> body" the robot touched, ";"-separated, strongest first
 
 
 @dataclass(frozen=True)
@@ -224,15 +226,20 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], np.ndarray | Non
         grasp = np.asarray(grasp, dtype=np.float64)
         result = table.attempt(grasp, frame)
         state.record(result)
-        rec = AttemptRecord(index, state.attempts, bool(result.outcome.success), result.outcome.kind,
-                            result.target, result.removed, str(result.outcome.details.get("stage", "")),
-                            float(grasp[0]), float(grasp[1]), tuple(float(v) for v in grasp),
-                            time.perf_counter() - start, str(result.outcome.details.get("collision") or ""))
+        rec = _record(index, state.attempts, result, grasp, time.perf_counter() - start)
         records.append(rec)
         if on_attempt is not None:
             on_attempt(rec, frame)
     return ExperimentRecord(index, int(seed), state.objects, tuple(records), tuple(state.grasped),
                             state.end_reason() or "no_grasp", {**(extra or {}), "lost": list(state.lost)})
+
+
+def _record(index: int, attempt: int, result: AttemptResult, grasp: np.ndarray, elapsed_s: float) -> AttemptRecord:
+    d = result.outcome.details
+    return AttemptRecord(index, attempt, bool(result.outcome.success), result.outcome.kind, result.target,
+                         result.removed, str(d.get("stage", "")), float(grasp[0]), float(grasp[1]),
+                         tuple(float(v) for v in grasp), elapsed_s, str(d.get("collision") or ""),
+                         float(d.get("peak_force_n", 0.0)), ";".join(d.get("contacts", ())))
 
 
 def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> str:
@@ -276,7 +283,7 @@ def write_json(path, runs: dict[str, list[ExperimentRecord]], config: dict) -> N
 
 
 CSV_FIELDS = ("run", "experiment", "seed", "attempt", "success", "kind", "stage", "target", "removed",
-              "score", "width_m", "elapsed_s", "contact")
+              "score", "width_m", "elapsed_s", "contact", "peak_force_n", "bodies")
 
 
 def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
@@ -292,5 +299,6 @@ def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
                                  "stage": a.stage, "target": "" if a.target is None else a.target,
                                  "removed": "" if a.removed is None else a.removed,
                                  "score": f"{a.score:.6g}", "width_m": f"{a.width_m:.6g}",
-                                 "elapsed_s": f"{a.elapsed_s:.3f}", "contact": a.contact})
+                                 "elapsed_s": f"{a.elapsed_s:.3f}", "contact": a.contact,
+                                 "peak_force_n": f"{a.peak_force_n:.1f}", "bodies": a.bodies})
     atomic_write_bytes(path, buf.getvalue().encode())

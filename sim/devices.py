@@ -2,14 +2,15 @@
 
 ``make_world(config, objects)`` builds the engine chosen by ``config.engine``; ``SimArm`` and
 ``SimGripper`` drive it through the same small world interface (``arm_q``, ``set_arm_target``,
-``set_gripper_target``, ``step``, ``robot_contacts``, ``finger_contacts``, ...), so everything
+``set_gripper_target``, ``step``, ``robot_contact_forces``, ``finger_contacts``, ...), so everything
 above them runs unchanged on either engine. ``SimTracker`` reports object marker poses with
 noise and dropouts. ``SimCamera`` (in ``sim.sim_camera``) renders the current physics state.
 
-Collision reporting: during a motion, any contact between a robot link and the table or an
-object is a collision, except gripper-object contacts while the gripper is closed (a grasp:
-pads, fingers or the inner knuckles may touch the held object).
-A motion stops at the first collision when ``stop_on_collision`` is set.
+Collision reporting is a protective stop on contact force and pushed objects, as a real UR5e
+(``sim.protective_stop``): light contacts (a finger pad brushing the grasp target, fingertips
+grazing the table) pass; a summed external contact force above the UR limit, or an object the
+robot touched pushed beyond its displacement or tilt limit, stops the motion when
+``stop_on_collision`` is set. Every motion reports its peak force and the bodies it touched.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from sim.physics.ik import forward_kinematics
 from sim.physics.motion import cartesian_to_joints, interpolate_waypoints, plan_joint, plan_linear
 from sim.physics.robot_config import (FINGER_CLOSED_RAD, GRIPPER_STROKE_M, Q_SEED,
                                       TORQUE_PER_NEWTON_M, RobotWorldConfig, angle_from_width)
+from sim.protective_stop import ContactMonitor, ProtectiveStopConfig
 
 
 def make_world(config: RobotWorldConfig, objects=()):
@@ -71,15 +73,22 @@ class _GraspState:
 
 
 class SimArm:
-    """``Arm`` over a robot world: trapezoidal joint and Cartesian motions, contact reporting."""
+    """``Arm`` over a robot world: trapezoidal joint and Cartesian motions, protective stop."""
 
     def __init__(self, world, state: _GraspState, stop_on_collision: bool = True,
-                 settle_tol_rad: float = 2e-3, settle_timeout_s: float = 0.5):
+                 settle_tol_rad: float = 2e-3, settle_timeout_s: float = 0.5,
+                 protective_stop: ProtectiveStopConfig = ProtectiveStopConfig()):
         self._world = world
         self._state = state
         self.stop_on_collision = stop_on_collision
+        self.protective_stop = protective_stop
+        self.target: int | None = None
         self._tol = settle_tol_rad
         self._settle_s = settle_timeout_s
+
+    def set_target(self, object_id: int | None) -> None:
+        """The object the next grasp aims at: it may be nudged more than the others."""
+        self.target = None if object_id is None else int(object_id)
 
     def joint_positions(self) -> np.ndarray:
         return self._world.arm_q()
@@ -128,29 +137,29 @@ class SimArm:
     def _run(self, sample, duration_s: float, q_goal: np.ndarray) -> MotionResult:
         w = self._world
         every = w.config.collision_check_every
+        monitor = ContactMonitor(w, self.protective_stop, self.target, self._state.closed)
         n_move = int(np.ceil(duration_s / w.dt))
         n_total = n_move + int(np.ceil(self._settle_s / w.dt))
+        first = None
         for i in range(n_total):
             w.set_arm_target(sample(min((i + 1) * w.dt, duration_s)))
             w.step()
             if i % every == 0:
-                hit = self._collision()
+                hit = monitor.check()
+                first = first or hit
                 if hit and self.stop_on_collision:
                     self.stop()
-                    return MotionResult(False, hit, f"stopped at t={i * w.dt:.3f}s of "
-                                                    f"{duration_s:.3f}s")
+                    return self._result(False, monitor, hit, f"protective stop ({hit[1]}) at "
+                                                             f"t={i * w.dt:.3f}s of {duration_s:.3f}s")
             if i >= n_move and np.max(np.abs(w.arm_q() - q_goal)) < self._tol:
-                return MotionResult(True, self._collision())
+                return self._result(True, monitor, first, "")
         err = float(np.max(np.abs(w.arm_q() - q_goal)))
-        return MotionResult(False, self._collision(), f"target not reached: error {err:.4f} rad")
+        return self._result(False, monitor, first, f"target not reached: error {err:.4f} rad")
 
-    def _collision(self) -> str | None:
-        w = self._world
-        for link, other in w.robot_contacts():
-            if self._state.closed and w.is_gripper_body(link) and other != "table":
-                continue
-            return f"{link} <-> {other}"
-        return None
+    @staticmethod
+    def _result(completed: bool, monitor: ContactMonitor, hit, message: str) -> MotionResult:
+        return MotionResult(completed, hit[0] if hit else None, message,
+                            round(monitor.peak_force_n, 2), monitor.bodies())
 
 
 class SimGripper:
@@ -270,7 +279,8 @@ class NoCamera:
 
 
 def make_sim_rig(config: RobotWorldConfig, objects=(), camera=None, tracker_kwargs=None,
-                 stop_on_collision: bool = True):
+                 stop_on_collision: bool = True,
+                 protective_stop: ProtectiveStopConfig = ProtectiveStopConfig()):
     """Build the world of ``config.engine`` and a ``Rig`` of simulated devices over it.
 
     Returns:
@@ -280,7 +290,7 @@ def make_sim_rig(config: RobotWorldConfig, objects=(), camera=None, tracker_kwar
     world = make_world(config, objects)
     state = _GraspState()
     tracker = SimTracker(world, **(tracker_kwargs or {}))
-    rig = Rig(arm=SimArm(world, state, stop_on_collision), gripper=SimGripper(world, state),
+    rig = Rig(arm=SimArm(world, state, stop_on_collision, protective_stop=protective_stop), gripper=SimGripper(world, state),
               camera=camera(world) if camera is not None else NoCamera(),
               T_world_base=world.T_world_base.copy(), tracker=tracker)
     return rig, world

@@ -185,14 +185,48 @@ def test_empty_close_and_unreachable_outcomes(engine):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-def test_obstacle_beside_the_box_is_a_collision_on_approach(engine):
-    obstacle = box_object((0.04, 0.04, 0.08))  # its face 4 cm from the box centre, in the finger's way
+def test_finger_pad_brushing_the_target_on_approach_passes(engine):
+    # The TCP 16 mm off the 40 mm box's centre: with the 70 mm preshape the left pad's inner face
+    # (-19 mm) slides down the box face (-20 mm); a contact stop on touch would end the attempt.
+    rig, world = _rig(engine, box_object())
+    rig.arm.set_target(5)
+    out = execute_grasp(rig, (_pose(R_DOWN, [0, 0.016, 0.04]), 0.05, 0.02), frame="world")
+    assert out.success and out.object_id == 5, out
+    assert "g_left_inner_finger_pad <-> obj5" in out.details["contacts"]
+    assert 0 < out.details["peak_force_n"] < 150
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_pushing_a_neighbour_over_stops_the_motion(engine):
+    tall = box_object((0.03, 0.03, 0.15))  # tips over at 11 degrees
+    rig, world = make_sim_rig(RobotWorldConfig(engine=engine),
+                              [(5, box_object(), np.eye(4)), (6, tall, _pose(np.eye(3), [0.0, 0.12, 0.0]))])
+    rig.arm.set_target(5)
+    base_world = np.linalg.inv(rig.T_world_base)
+    assert rig.arm.move_linear(base_world @ _pose(R_DOWN, [0, 0, 0.12]), 0.2, 0.5).completed
+    res = rig.arm.move_linear(base_world @ _pose(R_DOWN, [0, 0.25, 0.12]), 0.2, 0.5)
+    assert not res.completed and "obj6" in res.collision and "object pushed" in res.message
+    assert res.peak_force_n < 150  # light glassware: the push, not the force, stops it
+    assert np.degrees(np.arccos(world.object_pose(6)[2, 2])) < 15  # stopped before it fell
+    alone, _ = _rig(engine, box_object())
+    base_world = np.linalg.inv(alone.T_world_base)
+    alone.arm.move_linear(base_world @ _pose(R_DOWN, [0, 0, 0.12]), 0.2, 0.5)
+    assert alone.arm.move_linear(base_world @ _pose(R_DOWN, [0, 0.25, 0.12]), 0.2, 0.5).completed
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_pressing_down_on_a_neighbour_is_a_force_stop(engine):
+    # The right pad (y = +35 to +42 mm) lands squarely on top of an 8 cm box beside the target:
+    # the force, not a push, stops it.
+    obstacle = box_object((0.04, 0.04, 0.08))
     rig, world = make_sim_rig(RobotWorldConfig(engine=engine),
                               [(5, box_object(), np.eye(4)),
-                               (6, obstacle, _pose(np.eye(3), [0.0, 0.06, 0.0]))])
+                               (6, obstacle, _pose(np.eye(3), [0.0, 0.045, 0.0]))])
+    rig.arm.set_target(5)
     out = execute_grasp(rig, (_pose(R_DOWN, [0, 0, 0.04]), 0.05, 0.02), frame="world")
     assert out.kind == "collision" and out.details["stage"] == "approach"
-    assert "obj6" in out.details["collision"]
+    assert "obj6" in out.details["collision"] and "contact force" in out.details["motion"]
+    assert out.details["peak_force_n"] > 150
 
 
 @pytest.mark.parametrize("engine", ENGINES)

@@ -268,6 +268,7 @@ class SimBackend:
         """Execute one camera-frame grasp, then settle the scene (see the module docstring)."""
         try:
             target = self.target_of(grasp, frame.T_world_cam)
+            self.rig.arm.set_target(target)  # the protective stop lets the target be nudged
             outcome = execute_grasp(self.rig, grasp, "camera", self.config.execute,
                                     T_world_cam=frame.T_world_cam)
         except ValueError as err:

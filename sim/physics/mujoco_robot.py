@@ -255,14 +255,20 @@ class MujocoRobotWorld:
         for c in self.data.contact[: self.data.ncon]:
             yield int(bodies[c.geom1]), int(bodies[c.geom2]), float(c.dist)
 
-    def robot_contacts(self, min_depth_m: float = 0.0) -> list[tuple[str, str]]:
-        """(robot link, other body) for every robot contact with the table or an object."""
-        out = []
-        for b1, b2, dist in self._contact_pairs():
-            if self._robot_body[b1] == self._robot_body[b2] or dist > -min_depth_m:
+    def robot_contact_forces(self) -> list[tuple[str, str, float]]:
+        """(robot link, other body, normal force N) for every robot contact with the table or
+        an object; ``mj_contactForce``'s first component is the normal force in the contact frame."""
+        import mujoco
+
+        out, f6 = [], np.zeros(6)
+        bodies = self.model.geom_bodyid
+        for i, c in enumerate(self.data.contact[: self.data.ncon]):
+            b1, b2 = int(bodies[c.geom1]), int(bodies[c.geom2])
+            if self._robot_body[b1] == self._robot_body[b2]:
                 continue
+            mujoco.mj_contactForce(self.model, self.data, i, f6)
             robot, other = (b1, b2) if self._robot_body[b1] else (b2, b1)
-            out.append((self._body_name[robot], self._body_name[other]))
+            out.append((self._body_name[robot], self._body_name[other], abs(float(f6[0]))))
         return out
 
     def finger_contacts(self) -> tuple[set[int], set[int]]:

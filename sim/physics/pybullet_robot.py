@@ -332,13 +332,15 @@ class PybulletRobotWorld:
         self.object_ids = tuple(i for i in self.object_ids if i != oid)
 
     # ----------------------------------------------------------------------------- contacts
-    def robot_contacts(self, min_depth_m: float = 0.0) -> list[tuple[str, str]]:
+    def robot_contact_forces(self) -> list[tuple[str, str, float]]:
+        """(robot link, other body, normal force N) for every robot contact point with the table
+        or an object (``getContactPoints`` field 9 is the normal force of the last step)."""
         out = []
         for c in self._p.getContactPoints(bodyA=self.robot, physicsClientId=self.cid):
-            if c[8] > -min_depth_m or c[2] == self.robot:
+            if c[2] == self.robot:
                 continue
             other = "table" if c[2] == self._table else f"obj{self._obj[c[2]][0]}"
-            out.append((self._link_name[c[3]], other))
+            out.append((self._link_name[c[3]], other, float(c[9])))
         return out
 
     def finger_contacts(self) -> tuple[set[int], set[int]]:
