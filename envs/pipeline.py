@@ -64,13 +64,16 @@ class PipelineConfig:
         max_approach_z: largest world-z component of the approach direction (x axis); -0.5 keeps
             approaches at least 30 degrees below horizontal (a side approach sweeps the fingers
             through the neighbours).
-        max_width_m: widest grasp kept (the 2F-85 opens 85 mm; wider grasps hit the object).
+        max_width_m: widest grasp opening kept (the 2F-85's 85 mm stroke); the planners judge a
+            grasp by the jaw opening at its contacts (a rim, a neck), not the object's width.
         min_tip_z_m: lowest world z of the closed fingertips (the table top is z = 0; the cloud
             excludes the table, so this replaces the table part of the collision check).
         tip_advance_m: how far the 2F-85's pad tips move forward along the approach on closing.
         top_down_variants: also offer each grasp turned about its closing axis so that it
             approaches as steeply downwards as that axis allows (same contacts, new approach),
             collision-checked against the cloud like the planner's own grasps.
+        body_clearance: keep only grasps whose gripper body and wrist clear the cloud and the
+            table (``grasping.clearance``: what hits tall bottles and flutes).
         max_candidates: at most this many ranked grasps are tested for reachability.
         min_score: grasps scoring below this are ignored.
     """
@@ -83,10 +86,11 @@ class PipelineConfig:
     workspace_min: tuple = (-0.3, -0.3, 0.004)
     workspace_max: tuple = (0.3, 0.3, 0.35)
     max_approach_z: float = -0.5
-    max_width_m: float = 0.08
+    max_width_m: float = 0.085
     min_tip_z_m: float = 0.01
     tip_advance_m: float = 0.014
     top_down_variants: bool = True
+    body_clearance: bool = True
     max_candidates: int = 50
     min_score: float = 0.0
 
@@ -207,13 +211,32 @@ def top_down_variants(grasps: GraspGroup, T_world_cam: np.ndarray, min_tilt: flo
                                       R_new, centre - depth[:, None] * x, grasps.object_ids[keep])
 
 
+def body_clear(grasps: GraspGroup, T_world_cam: np.ndarray, cloud_cam: np.ndarray,
+               max_points: int = 2) -> np.ndarray:
+    """(N,) bool: the 2F-85's knuckles, base and the UR wrist behind each grasp hold at most
+    ``max_points`` cloud points (5 mm voxels) and stay above the table (``grasping.clearance``)."""
+    from grasping.clearance import body_hits
+    from grasping.pointcloud import voxel_downsample
+
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    T_cam_tcp = np.tile(np.eye(4), (len(grasps), 1, 1))
+    T_cam_tcp[:, :3, :3] = grasps.rotations
+    T_cam_tcp[:, :3, 3] = grasps.translations + grasps.depths[:, None] * grasps.rotations[:, :, 0]
+    points = transform_points(T, voxel_downsample(np.asarray(cloud_cam), 0.005).astype(np.float64))
+    counts, below = body_hits(points, T @ T_cam_tcp)
+    return (counts <= max_points) & ~below
+
+
 def select_grasp(grasps: GraspGroup, T_world_cam: np.ndarray, config: PipelineConfig,
-                 reachable: Callable[[np.ndarray], bool] | None = None) -> np.ndarray | None:
-    """The first (best) grasp row that points downwards enough and, if tested, is reachable.
+                 reachable: Callable[[np.ndarray], bool] | None = None,
+                 cloud_cam: np.ndarray | None = None) -> np.ndarray | None:
+    """The first (best) grasp row that points downwards enough, fits the gripper, keeps its body
+    clear of the cloud and the table (when ``cloud_cam`` is given) and, if tested, is reachable.
 
     Args:
         grasps: camera-frame grasps sorted best first (already collision-filtered).
         reachable: optional ``row (17,) -> bool`` (e.g. the arm's IK check of the grasp pose).
+        cloud_cam: (P, 3) the scene cloud the grasps were planned on (camera frame, metres).
     """
     if len(grasps) == 0:
         return None
@@ -224,7 +247,10 @@ def select_grasp(grasps: GraspGroup, T_world_cam: np.ndarray, config: PipelineCo
         (grasps.rotations[:, :, 2] @ T[:3, :3].T)[:, 2])
     ok = ((approach_world[:, 2] <= config.max_approach_z) & (grasps.scores >= config.min_score)
           & (grasps.widths <= config.max_width_m) & (tip_z >= config.min_tip_z_m))
-    for i in np.nonzero(ok)[0][: config.max_candidates]:
+    idx = np.nonzero(ok)[0][: config.max_candidates]
+    if cloud_cam is not None and config.body_clearance and len(idx):
+        idx = idx[body_clear(grasps[idx], T, cloud_cam)]
+    for i in idx:
         row = grasps.array[i].copy()
         if reachable is None or reachable(row):
             return row
@@ -260,7 +286,12 @@ class GraspPipeline:
         if mask.sum() < 32:
             return GraspGroup()
         cloud = depth_to_cloud(depth, frame.K, CloudConfig(num_points=cfg.num_points), seed=seed, mask=mask)
-        grasps = self.planner(cloud, seed=seed)
+        self.last["cloud"] = cloud
+        if cfg.detector == "analytic":  # also try straight-down approaches (rims, necks)
+            down_cam = np.asarray(frame.T_world_cam, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+            grasps = self.planner(cloud, seed=seed, down_cam=down_cam)
+        else:
+            grasps = self.planner(cloud, seed=seed)
         if cfg.top_down_variants and len(grasps):
             from grasping.collision import ModelFreeCollisionDetector
 
@@ -273,4 +304,4 @@ class GraspPipeline:
     def __call__(self, frame: Frame) -> np.ndarray | None:
         grasps = self.grasps(frame)
         self.last["num_grasps"] = len(grasps)
-        return select_grasp(grasps, frame.T_world_cam, self.config, self.reachable)
+        return select_grasp(grasps, frame.T_world_cam, self.config, self.reachable, self.last.get("cloud"))

@@ -3,12 +3,18 @@
 A single view rarely shows both faces that a two-finger grasp closes on, so the sampler works
 like this: at sampled cloud points with PCA normals (oriented towards the camera) the gripper
 approaches along the inward normal; for ``num_angles`` closing directions the cloud points inside
-the closing region (|z| < h/2, x in (−0.01 m, depth), |y| < 0.05 m in the gripper frame around the
-point) fix the contacts at their extreme y; the grasp is centred between them. It is scored by the
-antipodal force-closure test (``forceclosure.friction_score``) on the better-seen contact, its
-normal mirrored for the other one (the unseen side assumed symmetric); score = 1.1 − μ. The
-model-free collision and empty checks and NMS of the detector filter the result. Same interface
-as the detector: ``plan(points_cam) -> GraspGroup``.
+the closing region (|z| < h/2, x in (−0.01 m, depth), |y| < window in the gripper frame around the
+point) are sorted along y, and the contacts are the ends of the *run of points through the
+sampled point* whose gaps are all below ``finger_gap_m``: a gap that wide is where a finger can
+go down. So a grasp is judged by the jaw opening at its contacts, not by the object's whole width:
+the wall of a cup, bowl or beaker at its rim (a few millimetres), the neck of a bottle or flask,
+the side of a container are grasps; the full body of the same object is one too when it is
+narrow enough. The grasp is centred between the contacts and opened ``width_margin_m`` beyond
+them on each side. It is scored by the antipodal force-closure test
+(``forceclosure.friction_score``) on the better-seen contact, its normal mirrored for the other
+one (the unseen side assumed symmetric); score = 1.1 − μ. The model-free collision and empty
+checks and NMS of the detector filter the result. Same interface as the detector:
+``plan(points_cam) -> GraspGroup``.
 """
 
 from __future__ import annotations
@@ -16,14 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
 
 from grasping.collision import ModelFreeCollisionDetector
 from grasping.forceclosure import friction_score
 from grasping.grasp_group import GraspGroup
 from grasping.pointcloud import voxel_downsample
-from grasping.pointnet import ball_query
 from grasping.views import approach_rotations
 from transcg.geometry import check_shape
 
@@ -38,10 +42,11 @@ class AntipodalConfig:
     num_candidates: int = 1024
     num_angles: int = 6
     normal_neighbours: int = 16
-    neighbourhood: int = 256
-    min_width_m: float = 0.005
-    max_width_m: float = 0.09
-    width_margin_m: float = 0.01
+    neighbourhood: int = 384
+    min_width_m: float = 0.002
+    max_width_m: float = 0.075  # jaw opening at the contacts; + 2 margins = the 2F-85's 85 mm
+    width_margin_m: float = 0.005
+    finger_gap_m: float = 0.012  # a gap this wide along the closing axis takes a finger (10 mm)
     depth_m: float = 0.02
     collision_voxel_m: float = 0.01
 
@@ -68,8 +73,14 @@ class AntipodalPlanner:
     def __init__(self, config: AntipodalConfig = AntipodalConfig()):
         self.config = config
 
-    def plan(self, points_cam: np.ndarray, seed: int = 0) -> GraspGroup:
-        """Grasps for an (N, 3) camera-frame cloud in metres."""
+    def plan(self, points_cam: np.ndarray, seed: int = 0, down_cam: np.ndarray | None = None) -> GraspGroup:
+        """Grasps for an (N, 3) camera-frame cloud in metres.
+
+        Args:
+            down_cam: optional (3,) unit world-down direction in the camera frame: every sampled
+                point is then also tried with a straight-down approach (rims of cups and bowls,
+                tops of necks: thin edges whose PCA normals point sideways).
+        """
         points_cam = np.asarray(points_cam, dtype=np.float64)
         check_shape(points_cam, (None, 3), "points_cam")
         cfg = self.config
@@ -79,7 +90,12 @@ class AntipodalPlanner:
         normals = estimate_normals(cloud, cfg.normal_neighbours)
         rng = np.random.default_rng(seed)
         pick = rng.choice(len(cloud), min(cfg.num_candidates, len(cloud)), replace=False)
-        grasps = self._candidates(cloud, normals, pick)
+        _, nbr = cKDTree(cloud).query(cloud[pick], k=min(cfg.neighbourhood, len(cloud)),
+                                      distance_upper_bound=0.07)  # (M, K), len(cloud) = none
+        grasps = self._candidates(cloud, normals, pick, nbr, -normals[pick])
+        if down_cam is not None:
+            down = np.broadcast_to(np.asarray(down_cam, dtype=np.float64), (len(pick), 3))
+            grasps = grasps + self._candidates(cloud, normals, pick, nbr, down)
         grasps = grasps[np.nonzero(grasps.scores > 0)[0]]
         if len(grasps):
             grasps = ModelFreeCollisionDetector(points_cam, cfg.collision_voxel_m).filter(grasps)
@@ -87,29 +103,60 @@ class AntipodalPlanner:
 
     __call__ = plan
 
-    def _candidates(self, cloud, normals, pick) -> GraspGroup:
+    def _candidates(self, cloud, normals, pick, nbr, approach) -> GraspGroup:
+        """Grasps approaching ``approach`` (M, 3) at the points ``pick`` (M,) with neighbours
+        ``nbr`` (M, K) (index ``len(cloud)`` = no neighbour), ``num_angles`` closing axes each."""
         cfg = self.config
         m, a = len(pick), cfg.num_angles
-        pts = torch.from_numpy(cloud).float()[None]
-        nbr = ball_query(0.07, cfg.neighbourhood, pts, pts[:, pick])[0].numpy()  # (M, K)
         angle = np.tile(np.arange(a) * np.pi / a, m)
-        R = approach_rotations(np.repeat(-normals[pick], a, axis=0), angle).reshape(m, a, 3, 3)
-        local = np.einsum("mkj,maji->maki", cloud[nbr] - cloud[pick][:, None], R)  # (M,A,K,3)
+        R = approach_rotations(np.repeat(approach, a, axis=0), angle).reshape(m, a, 3, 3)
+        valid = nbr < len(cloud)
+        idx = np.where(valid, nbr, 0)
+        local = np.einsum("mkj,maji->maki", cloud[idx] - cloud[pick][:, None], R)  # (M,A,K,3)
         x, y, z = local[..., 0], local[..., 1], local[..., 2]
-        inside = (np.abs(z) < 0.01) & (x > -0.01) & (x < cfg.depth_m) & (np.abs(y) < cfg.max_width_m / 2)
-        lo = np.where(inside, y, np.inf).argmin(-1)
-        hi = np.where(inside, y, -np.inf).argmax(-1)
+        window = cfg.max_width_m / 2 + cfg.finger_gap_m  # see past the widest grasp for the gap
+        inside = (np.abs(z) < 0.01) & (x > -0.01) & (x < cfg.depth_m) & (np.abs(y) < window) & valid[:, None]
+        lo, hi = contact_run(np.where(inside, y, np.inf), cfg.finger_gap_m)  # (M, A) indices into K
         take = lambda arr, i: np.take_along_axis(arr, i[..., None], axis=-1)[..., 0]
         y_lo, y_hi = take(y, lo), take(y, hi)
         width = y_hi - y_lo
         closing = R[..., :, 1]  # (M, A, 3)
-        n_lo = normals[np.take_along_axis(np.broadcast_to(nbr[:, None], inside.shape), lo[..., None], -1)[..., 0]]
-        n_hi = normals[np.take_along_axis(np.broadcast_to(nbr[:, None], inside.shape), hi[..., None], -1)[..., 0]]
+        idx = np.broadcast_to(idx[:, None], inside.shape)
+        n_lo, n_hi = normals[take(idx, lo)], normals[take(idx, hi)]
         cos = np.maximum(np.abs((n_lo * closing).sum(-1)), np.abs((n_hi * closing).sum(-1)))
         mu = np.sqrt(np.maximum(1 - cos ** 2, 0)) / np.maximum(cos, 1e-9)
         mu_score = friction_score(mu)
-        ok = inside.any(-1) & (width > cfg.min_width_m) & (mu_score > 0)
+        edge = cfg.max_width_m / 2 + cfg.width_margin_m
+        ok = (width >= cfg.min_width_m) & (width <= cfg.max_width_m) & (mu_score > 0)
+        ok &= take(inside, lo) & take(inside, hi) & (y_lo > -edge) & (y_hi < edge)
         score = np.where(ok, 1.1 - mu_score, 0.0).reshape(-1)
-        centre = cloud[pick][:, None] + ((y_lo + y_hi) / 2)[..., None] * closing
-        return GraspGroup.from_components(score, np.minimum(width + 2 * cfg.width_margin_m, 0.1).reshape(-1),
+        centre = cloud[pick][:, None] + np.where(ok, (y_lo + y_hi) / 2, 0.0)[..., None] * closing
+        return GraspGroup.from_components(score, np.where(ok, width + 2 * cfg.width_margin_m, 0.0).reshape(-1),
                                           GRASP_HEIGHT_M, cfg.depth_m, R.reshape(-1, 3, 3), centre.reshape(-1, 3))
+
+
+def contact_run(y: np.ndarray, gap_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ends of the run of closing-axis coordinates through 0 with every gap below ``gap_m``.
+
+    Args:
+        y: (..., K) coordinates along the closing axis, metres; ``inf`` marks points to ignore.
+            The sampled point itself (y = 0) is expected among them.
+    Returns:
+        (lo, hi) index arrays (...,) into K of the run's lowest and highest point: the contacts
+        of fingers closing from the gaps on either side.
+    """
+    order = np.argsort(y, axis=-1)
+    s = np.take_along_axis(y, order, axis=-1)
+    finite = np.isfinite(s)
+    pad = np.full(s.shape[:-1] + (1,), np.inf)
+    with np.errstate(invalid="ignore"):  # inf - inf between ignored points: nan, never an end
+        gap_after = np.concatenate([s[..., 1:], pad], axis=-1) - s  # inf after the last point
+        gap_before = s - np.concatenate([-pad, s[..., :-1]], axis=-1)
+    hi_end = finite & (s >= 0) & (gap_after >= gap_m)
+    lo_end = finite & (s <= 0) & (gap_before >= gap_m)
+    hi_pos = np.where(hi_end, np.arange(s.shape[-1]), s.shape[-1]).min(axis=-1)
+    lo_pos = np.where(lo_end, np.arange(s.shape[-1]), -1).max(axis=-1)
+    hi_pos = np.minimum(hi_pos, s.shape[-1] - 1)
+    lo_pos = np.maximum(lo_pos, 0)
+    take = lambda i: np.take_along_axis(order, i[..., None], axis=-1)[..., 0]
+    return take(lo_pos), take(hi_pos)

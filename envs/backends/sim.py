@@ -22,7 +22,6 @@ CAMERAS = ("d435", "l515", "ideal")
 SCENE_TYPES = ("isolated", "cluttered")
 SPLITS = ("train", "test")
 QUALITIES = ("preview", "default")
-FIT_WIDTH_M = 0.08
 
 
 @dataclass(frozen=True)
@@ -40,10 +39,6 @@ class SimBackendConfig:
             inclusive (lo, hi) range = that many targets drawn from the split (or objects_dir).
         object_names: place exactly these library objects instead (overrides num_objects).
         opaque: with ``num_objects``, add 2–3 opaque distractors.
-        fit_gripper: with ``num_objects``, draw only targets whose narrowest horizontal extent is
-            at most ``FIT_WIDTH_M`` (they fit between the 2F-85's fingers; most built-in test
-            objects are wider). A test scene then takes every fitting test object (5 of 12) and
-            tops up with fitting train objects, like a TransCG test scene (it holds held-out objects).
         objects_dir: a folder of the user's meshes (OBJ/STL/PLY, metres) used as the targets.
         view: camera (azimuth_deg, elevation_deg, radius_m) around the table centre; azimuth 0
             puts the camera opposite the arm (the arm base is at x = -0.45 m).
@@ -61,7 +56,6 @@ class SimBackendConfig:
     num_objects: int | tuple | None = None
     object_names: tuple | None = None
     opaque: bool = False
-    fit_gripper: bool = True
     objects_dir: str | None = None
     view: tuple = (0.0, 70.0, 0.55)
     execute: ExecuteConfig = field(default_factory=ExecuteConfig)
@@ -153,18 +147,9 @@ class SimBackend:
             return None
         lo, hi = (c.num_objects, c.num_objects) if isinstance(c.num_objects, int) else c.num_objects
         k = int(rng.integers(lo, hi + 1))
-        if self._user:
-            pool, extra_pool = list(self._user.values()), []
-        elif c.fit_gripper:
-            def fits(s):
-                return min(float(s.size_m[0]), float(s.size_m[1])) <= FIT_WIDTH_M
-            pool = [s for s in targets(c.split) if fits(s)]
-            extra_pool = [s for s in targets("train") if fits(s)] if c.split == "test" else []
-        else:
-            pool, extra_pool = list(targets(c.split)), []
+        # Only the split's own objects: a test scene holds novel objects only (the paper's protocol).
+        pool = list(self._user.values()) if self._user else list(targets(c.split))
         picked = [pool[i] for i in sorted(rng.choice(len(pool), min(k, len(pool)), replace=False))]
-        if len(picked) < k and extra_pool:
-            picked += [extra_pool[i] for i in sorted(rng.choice(len(extra_pool), k - len(picked), replace=False))]
         if c.opaque:
             extra = list(distractors())
             picked += [extra[i] for i in rng.choice(len(extra), int(rng.integers(2, 4)), replace=False)]
