@@ -23,7 +23,8 @@ from grasping.devices import MotionResult, Rig, TrackedPose
 from sim.physics.ik import forward_kinematics
 from sim.physics.motion import cartesian_to_joints, interpolate_waypoints, plan_joint, plan_linear
 from sim.physics.robot_config import (FINGER_CLOSED_RAD, GRIPPER_STROKE_M, Q_SEED,
-                                      TORQUE_PER_NEWTON_M, RobotWorldConfig, angle_from_width)
+                                      TORQUE_PER_NEWTON_M, RobotWorldConfig, angle_from_width,
+                                      width_from_angle)
 from sim.protective_stop import ContactMonitor, ProtectiveStopConfig
 
 
@@ -221,7 +222,9 @@ class SimGripper:
         w = self._world
         left, right = w.finger_contacts()
         both = sorted((left & right) - w.objects_on_table())
-        return both[0] if both and w.finger_rad() < FINGER_CLOSED_RAD - 0.01 else None
+        # Stalled open by more than the closed pad gap (1.5 mm) plus 0.7 mm: a 3 mm glass wall
+        # stalls the pads within 0.01 rad of the driver's limit, so the gap, not the angle, tells.
+        return both[0] if both and w.pad_gap_m() > width_from_angle(FINGER_CLOSED_RAD) + 0.0007 else None
 
     def _touching_both(self) -> bool:
         left, right = self._world.finger_contacts()

@@ -186,9 +186,17 @@ class MujocoRobotWorld:
         self.data.ctrl[:6] = q
 
     def set_gripper_target(self, finger_rad: float, torque_nm: float) -> None:
-        """Servo the driver joint towards ``finger_rad`` (0 open .. 0.8 closed) with a torque cap."""
+        """Servo the driver joint towards ``finger_rad`` (0 open .. 0.8 closed) with a torque cap.
+
+        A fully-closed target is commanded ``torque_nm / kp`` beyond the joint limit: the
+        proportional servo then pushes with its full torque cap at any finger angle, as the
+        2F-85 holds its set force once stalled on an object (a thin glass wall stalls it within
+        0.01 rad of closed, where a servo aimed at the limit would squeeze with only ~4 N)."""
         self.model.actuator_forcerange[self._grip_act] = [-torque_nm, torque_nm]
-        self.data.ctrl[self._grip_act] = float(np.clip(finger_rad, 0.0, FINGER_CLOSED_RAD))
+        target = float(np.clip(finger_rad, 0.0, FINGER_CLOSED_RAD))
+        if target >= FINGER_CLOSED_RAD:
+            target += torque_nm / float(self.model.actuator_gainprm[self._grip_act][0])
+        self.data.ctrl[self._grip_act] = target
 
     def finger_rad(self) -> float:
         return float(self.data.qpos[self._finger_qadr])
