@@ -23,8 +23,7 @@ from grasping.devices import MotionResult, Rig, TrackedPose
 from sim.physics.ik import forward_kinematics
 from sim.physics.motion import cartesian_to_joints, interpolate_waypoints, plan_joint, plan_linear
 from sim.physics.robot_config import (FINGER_CLOSED_RAD, GRIPPER_STROKE_M, Q_SEED,
-                                      TORQUE_PER_NEWTON_M, RobotWorldConfig, angle_from_width,
-                                      width_from_angle)
+                                      TORQUE_PER_NEWTON_M, RobotWorldConfig, angle_from_width)
 from sim.protective_stop import ContactMonitor, ProtectiveStopConfig
 
 
@@ -218,13 +217,15 @@ class SimGripper:
         return self.held_object() is not None or self._touching_both()
 
     def held_object(self) -> int | None:
-        """Id of the object touching both fingers and not the table, else ``None``."""
+        """Id of the object touching both fingers and not the table, else ``None``.
+
+        The contacts are the simulator's ground truth, so no finger-angle test ("fingers not
+        fully closed", as VGN's success check) is needed; such a test would drop the thin walls
+        held at rims: a 1 mm PP wall leaves the pads at the model's 1.5 mm closed gap."""
         w = self._world
         left, right = w.finger_contacts()
         both = sorted((left & right) - w.objects_on_table())
-        # Stalled open by more than the closed pad gap (1.5 mm) plus 0.7 mm: a 3 mm glass wall
-        # stalls the pads within 0.01 rad of the driver's limit, so the gap, not the angle, tells.
-        return both[0] if both and w.pad_gap_m() > width_from_angle(FINGER_CLOSED_RAD) + 0.0007 else None
+        return both[0] if both else None
 
     def _touching_both(self) -> bool:
         left, right = self._world.finger_contacts()

@@ -58,7 +58,9 @@ class SimBackendConfig:
     opaque: bool = False
     objects_dir: str | None = None
     view: tuple = (0.0, 70.0, 0.55)
-    execute: ExecuteConfig = field(default_factory=ExecuteConfig)
+    # The model's pads stop 1.5 mm apart when closed, so a 1 mm PP rim reads below the default
+    # 2 mm "empty" width; the simulated gripper's contacts tell whether something is held.
+    execute: ExecuteConfig = field(default_factory=lambda: ExecuteConfig(min_width_m=0.0))
     settle_s: float = 0.3
     lost_below_m: float = -0.03
 
