@@ -2,8 +2,9 @@
 
 GraspNet's model-free check (``grasping.collision``) models two thin fingers, a palm and a narrow
 corridor. The Robotiq 2F-85 on a UR5e is bulkier: the linkage knuckles sit between and beside the
-fingers from about 38 mm behind the pad tips, the gripper base (about 84 × 74 mm) from 59 mm, and
-the UR wrist links from 150 mm. On a tall bottle or flute grasped low or at a tilt, those are what
+fingers from 38 mm behind the open pad tips, and swing to 25–27 mm behind them as the fingers
+close (an object standing taller than that between the fingers stops them short of it), the
+gripper base (about 84 × 74 mm) from 59 mm, and the UR wrist links from 150 mm. On a tall bottle or flute grasped low or at a tilt, those are what
 hit the object. :data:`TWO_F85_BODY` lists them as boxes in the TCP frame (x = approach, y =
 closing; measured on the airo-models URDFs with the gripper open, TCP = the open pad tips' centre,
 ``sim.physics.robot_config``); a grasp keeps clear when no scene point lies in any box and no box
@@ -28,8 +29,9 @@ class BodyBox:
     z_half: float
 
 
-#: Knuckles and outer fingers (open), then the gripper base with the UR wrist behind it.
-TWO_F85_BODY = (BodyBox((-0.104, -0.038), 0.075, 0.02), BodyBox((-0.31, -0.059), 0.05, 0.055))
+#: Knuckles and outer fingers (their sweep from open to closed), then the gripper base with the UR
+#: wrist behind it.
+TWO_F85_BODY = (BodyBox((-0.104, -0.025), 0.075, 0.02), BodyBox((-0.31, -0.059), 0.05, 0.055))
 
 
 def _corners(box: BodyBox) -> np.ndarray:
