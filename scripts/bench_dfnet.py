@@ -3,6 +3,7 @@
 
     python scripts/bench_dfnet.py                     # fit a few steps on synthetic frames, then time
     python scripts/bench_dfnet.py --weights runs/dfnet/best.safetensors --threads 2 --compile
+    python scripts/bench_dfnet.py --train [--data data/sim-small]   # training-step options instead
 
 For each configuration (fp32 eager; fp32 channels-last with BatchNorm folded; bf16 autocast; bf16
 channels-last folded = DepthCompleter's "auto" on AMX CPUs; optionally torch.compile) it prints the
@@ -10,26 +11,31 @@ median ms per frame, the metrics on the same synthetic frames and their largest 
 from fp32, and the achieved GFLOP/s against this machine's own matmul GFLOP/s measured in the same
 run. "CPU ms" is the process CPU time per frame (on 1 thread: about the idle-machine wall time).
 The last line is one JSON object; ``ms_per_frame`` is the fastest configuration whose metrics
-match fp32 within 1 %.
+match fp32 within 1 %. bf16 configurations run only where this CPU has native bf16 (see
+``transcg.cpu``); elsewhere they would be emulated, many times slower than fp32.
+
+``--train`` instead times optimiser steps of each CPU training option (full 320×240 frames or
+160×128 crops, fp32 or bf16 autocast, NCHW or NHWC), in two alternating rounds so that their
+ratios come from the same stretch of a shared machine, and, with ``--data``, how fast the dataset delivers samples from
+PNGs and from the decoded cache.
 """
 
 import argparse
 import json
 import os
 import statistics
-import sys
+import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from transcg.benchmark import (count_flops, matmul_gflops, max_relative_metric_diff, metrics_of,  # noqa: E402
-                               quick_fit, synthetic_batch, timings_ms)
-from transcg.evaluate import model_size_mb, peak_rss_mb  # noqa: E402
-from transcg.fast import build_inference_model, cpu_has_amx  # noqa: E402
-from transcg.model import DFNet, count_parameters, load_dfnet  # noqa: E402
+from transcg.benchmark import (count_flops, loading_rates, matmul_gflops, max_relative_metric_diff, metrics_of,
+                               quick_fit, synthetic_batch, timings_ms, train_options, train_step_rates)
+from transcg.cpu import cpu_features, resolve_precision
+from transcg.evaluate import model_size_mb, peak_rss_mb
+from transcg.fast import build_inference_model
+from transcg.model import DFNet, count_parameters, load_dfnet
 
 
 def configurations(model: DFNet, compile: bool) -> dict:
@@ -41,10 +47,11 @@ def configurations(model: DFNet, compile: bool) -> dict:
     configs = {
         "fp32 eager": (model, torch.float32),
         "fp32 cl+fold": (build_inference_model(model, "fp32"), torch.float32),
-        "bf16 autocast": (autocast, torch.bfloat16),
-        "bf16 cl+fold": (build_inference_model(model, "bf16"), torch.bfloat16),
     }
-    if compile:
+    if cpu_features().bf16_native:
+        configs["bf16 autocast"] = (autocast, torch.bfloat16)
+        configs["bf16 cl+fold"] = (build_inference_model(model, "bf16"), torch.bfloat16)
+    if compile and cpu_features().bf16_native:
         configs["bf16 compiled"] = (build_inference_model(model, "bf16", compile=True), torch.bfloat16)
     return configs
 
@@ -58,7 +65,11 @@ def main(argv=None) -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--compile", action="store_true", help="also time torch.compile (about a minute to build)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train", action="store_true", help="time the training-step options instead")
+    p.add_argument("--data", type=Path, help="with --train: a TransCG-layout dataset to time loading on")
     args = p.parse_args(argv)
+    if args.train:
+        return bench_training(args)
     torch.manual_seed(args.seed)
     if args.weights:
         model = load_dfnet(args.weights)
@@ -72,7 +83,8 @@ def main(argv=None) -> None:
     batch = synthetic_batch(args.frames, 320, 240, seed=args.seed + 10_000)
     rgb1, depth1 = batch["rgb"][:1], batch["depth"][:1]
     gflop = count_flops(model, rgb1, depth1) / 1e9
-    roof = {torch.float32: matmul_gflops(torch.float32), torch.bfloat16: matmul_gflops(torch.bfloat16)}
+    roof = {torch.float32: matmul_gflops(torch.float32)}
+    roof[torch.bfloat16] = matmul_gflops(torch.bfloat16) if cpu_features().bf16_native else float("nan")
     rows, reference, ref_pred = {}, None, None
     for name, (predict, dtype) in configurations(model, args.compile).items():
         metrics, pred = metrics_of(predict, batch)  # also warms up (and compiles)
@@ -101,9 +113,40 @@ def main(argv=None) -> None:
         "matmul_gflops_bf16": round(roof[torch.bfloat16], 1),
         "achieved_ratio": round(rows[best]["gflops_s"] / rows[best]["roofline"], 3),
         "params": count_parameters(model), "size_mb": round(model_size_mb(model), 3),
-        "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, "amx": cpu_has_amx(),
-        "load_avg_1min": round(os.getloadavg()[0], 2),
+        "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, **cpu_features().to_dict(),
+        "dfnet_path": f"{resolve_precision('auto')} cl+fold", "load_avg_1min": round(os.getloadavg()[0], 2),
     }))
+
+
+def bench_training(args) -> None:
+    torch.set_num_threads(args.threads)
+    features = cpu_features()
+    rates = train_step_rates(train_options(features.bf16_native), repeats=max(2, args.repeats // 5), seed=args.seed)
+    reference = rates[next(iter(rates))]["samples_per_s"]
+    print(f"DFNet training step, {args.threads} threads, CPU {features.capability}, bf16 native: "
+          f"{features.bf16_native}; load average {os.getloadavg()[0]:.1f}")
+    print(f"{'option':<24} {'batch':>5} {'s/step':>7} {'samples/s':>9} {'Mpix/s':>7} {'× first':>7}")
+    for name, r in rates.items():
+        print(f"{name:<24} {r['batch_size']:5d} {r['s_per_step']:7.2f} {r['samples_per_s']:9.2f} "
+              f"{r['mpix_per_s']:7.3f} {r['samples_per_s'] / reference:7.2f}")
+    loading = _loading(args.data) if args.data else {}
+    for name, rate in loading.items():
+        print(f"loading {name:<16} {rate:9.1f} samples/s")
+    print(json.dumps({"train": {k: {"samples_per_s": round(r["samples_per_s"], 3), "s_per_step": round(r["s_per_step"], 3),
+                                    "mpix_per_s": round(r["mpix_per_s"], 4)} for k, r in rates.items()},
+                      "loading_samples_per_s": {k: round(v, 1) for k, v in loading.items()},
+                      "threads": args.threads, **features.to_dict(), "train_precision": resolve_precision("auto"),
+                      "load_avg_1min": round(os.getloadavg()[0], 2)}))
+
+
+def _loading(root: Path) -> dict:
+    from transcg.data import TransCGDataset
+
+    with tempfile.TemporaryDirectory() as cache:
+        png = TransCGDataset(root, "train", crop_size=(160, 128))
+        cached = TransCGDataset(root, "train", crop_size=(160, 128), cache_dir=cache)
+        cached.prepare_cache(progress=False)
+        return {"from PNG": loading_rates(png), "from cache": loading_rates(cached)}
 
 
 def print_table(rows: dict, gflop: float, roof: dict, threads: int) -> None:

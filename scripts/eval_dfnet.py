@@ -1,49 +1,108 @@
 #!/usr/bin/env python
-"""Evaluate DFNet weights on a TransCG-layout dataset split: prints the paper's Table II row.
+"""The paper's Table II on a TransCG-layout split: raw depth, the inpainting baseline and DFNet.
 
-    python scripts/eval_dfnet.py --weights runs/dfnet/best.safetensors --data-root data/transcg
-    python scripts/eval_dfnet.py --weights W --data-root D --split test --error-maps out/maps --num 8
+    python scripts/eval_dfnet.py --data-root data/sim-s48                     # shipped weights
+    python scripts/eval_dfnet.py --data-root D --weights runs/dfnet/best.safetensors --error-maps out/maps
+    python scripts/eval_dfnet.py --data-root D --methods dfnet --split val
 
-Metrics (RMSE, REL, MAE in metres; δ in %) on the transparent mask ∩ valid ground truth, per image
-then averaged; peak memory (process RSS on CPU, allocated memory on CUDA), median ms per image at
-batch 1, model size in MB. The last line is a JSON object with every figure.
+One table per camera (D435-like, L515-like) and one for both together. Metrics (RMSE, REL, MAE in
+metres; δ in %) on the transparent mask ∩ valid ground truth, per image then averaged, as the
+official metrics compute them; median ms per image at batch 1 (DFNet: the inference path at
+``--precision``); peak memory (process RSS on CPU, allocated memory on CUDA) and model size for
+DFNet. The inpainting row is the grasp pipeline's own baseline (``envs.pipeline.inpaint_depth``).
+``--markdown`` also prints the tables in Markdown. The last line is a JSON object with every figure.
 """
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import torch
 
-from transcg.evaluate import EvalConfig, error_map_writer, evaluate_model, format_table_row  # noqa: E402
-from transcg.model import load_dfnet  # noqa: E402
+from envs.pipeline import inpaint_depth
+from transcg.cpu import cpu_features, resolve_precision
+from transcg.evaluate import (TABLE_HEADER, EvalConfig, dfnet_predictor, error_map_writer, evaluate_predictor,
+                              model_size_mb, peak_rss_mb, table_row)
+from transcg.infer import default_weights_path
+from transcg.metrics import METRIC_NAMES
+from transcg.model import count_parameters, load_dfnet
+
+METHODS = ("raw", "inpaint", "dfnet")
+NAMES = {"raw": "raw sensor", "inpaint": "inpainting", "dfnet": "DFNet"}
+
+
+def _raw(rgb, depth):
+    return depth
+
+
+def _inpaint(rgb, depth):
+    return torch.from_numpy(inpaint_depth(depth[0].numpy()))[None]
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--weights", required=True, type=Path, help=".safetensors from train_dfnet.py")
     p.add_argument("--data-root", required=True)
-    p.add_argument("--split", default="test", choices=("train", "test"))
+    p.add_argument("--weights", type=Path, default=None, help="DFNet .safetensors (default: the shipped weights)")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--val-fraction", type=float, default=0.1, help="with --split val: as in training")
+    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     p.add_argument("--cameras", type=int, nargs="+", default=[1, 2])
     p.add_argument("--scene-types", nargs="+", default=None, choices=("isolated", "cluttered"))
     p.add_argument("--image-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
     p.add_argument("--max-samples", type=int, default=None)
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16", "auto"))
+    p.add_argument("--precision", default="auto", choices=("fp32", "bf16", "auto"))
     p.add_argument("--device", default="cpu")
-    p.add_argument("--error-maps", type=Path, default=None, help="folder for Fig.5-like PNG strips")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    p.add_argument("--error-maps", type=Path, default=None, help="folder for Fig.5-like DFNet PNG strips")
     p.add_argument("--num", type=int, default=8, help="number of error-map strips")
+    p.add_argument("--markdown", action="store_true", help="also print Markdown tables")
     args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
     config = EvalConfig(args.data_root, args.split, tuple(args.cameras),
                         tuple(args.scene_types) if args.scene_types else None, tuple(args.image_size),
-                        max_samples=args.max_samples, precision=args.precision, device=args.device)
-    model = load_dfnet(args.weights)
+                        max_samples=args.max_samples, precision=args.precision, device=args.device,
+                        val_fraction=args.val_fraction)
+    results = {}
+    for method in args.methods:
+        results[method] = _evaluate(method, args, config)
+    precision = resolve_precision(args.precision, args.device)
+    groups = list(next(iter(results.values())))
+    for group in groups:
+        print(f"\n{group} ({args.split} split, {results[args.methods[0]][group]['num_images']} images)")
+        print(TABLE_HEADER)
+        for method in args.methods:
+            print(table_row(NAMES[method], results[method][group]))
+    print(f"(DFNet at {precision} on {args.device}; memory = process RSS; CPU {cpu_features().capability})")
+    if args.markdown:
+        print(markdown(results, args.methods, groups))
+    print(json.dumps({"split": args.split, "data_root": str(args.data_root), "precision": precision,
+                      "weights": str(args.weights or default_weights_path()), "results": results}))
+
+
+def _evaluate(method: str, args, config: EvalConfig) -> dict:
+    if method != "dfnet":
+        return evaluate_predictor(_raw if method == "raw" else _inpaint, config)
+    weights = args.weights or default_weights_path()
+    model = load_dfnet(weights)
     hook = error_map_writer(args.error_maps, args.num) if args.error_maps else None
-    result = evaluate_model(model, config, on_sample=hook)
-    print(format_table_row("DFNet", result))
-    print(f"({result['num_images']} images evaluated, {result['num_skipped']} with an empty mask skipped; "
-          f"{args.precision} on {args.device}; memory = {result['peak_memory_kind']})")
-    print(json.dumps({"weights": str(args.weights), "split": args.split, **result}))
+    groups = evaluate_predictor(dfnet_predictor(model, config.precision, config.device), config, hook)
+    for result in groups.values():
+        result.update(peak_mb=peak_rss_mb(), size_mb=model_size_mb(model), params=count_parameters(model))
+    return groups
+
+
+def markdown(results: dict, methods: list[str], groups: list[str]) -> str:
+    """The tables as Markdown (one row per camera group and method)."""
+    lines = ["| camera | method | RMSE (m) | REL | MAE (m) | δ1.05 (%) | δ1.10 (%) | δ1.25 (%) | ms/frame | size MB |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for group in groups:
+        for method in methods:
+            r = results[method][group]
+            vals = " | ".join(f"{r[m]:.3f}" if i < 3 else f"{r[m]:.2f}" for i, m in enumerate(METRIC_NAMES))
+            size = f"{r['size_mb']:.2f}" if r.get("size_mb") else "-"
+            lines.append(f"| {group} | {NAMES[method]} | {vals} | {r['ms_per_image']:.1f} | {size} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

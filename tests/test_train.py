@@ -25,12 +25,14 @@ SIZE = (64, 48)  # (width, height)
 
 
 def _write_tiny_dataset(root: Path, seed: int = 0) -> Path:
-    """3 scenes (2 train, 1 test) × 2 viewpoints of camera 1: a box on a tilted plane."""
+    """4 scenes (3 train, one of them held out as validation; 1 test) × 2 viewpoints of camera 1:
+    a box on a tilted plane."""
     rng = np.random.default_rng(seed)
     writer = DatasetWriter(root, image_size=SIZE)
     w, h = SIZE
     u, v = np.meshgrid(np.arange(w), np.arange(h))
-    for scene_id, (kind, split) in enumerate([("isolated", "train"), ("cluttered", "train"), ("isolated", "test")], 1):
+    for scene_id, (kind, split) in enumerate([("isolated", "train"), ("cluttered", "train"), ("isolated", "test"),
+                                                      ("isolated", "train")], 1):
         for pid in range(2):
             gt = (0.8 + 0.002 * u + 0.001 * v).astype(np.float32)
             mask = np.zeros((h, w), bool)
@@ -145,14 +147,88 @@ def test_eval_script_prints_table_row_and_writes_error_maps(tiny_root, tmp_path,
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
     script.main(["--weights", str(weights), "--data-root", str(tiny_root), "--cameras", "1",
-                 "--image-size", *map(str, SIZE), "--error-maps", str(tmp_path / "maps"), "--num", "1"])
+                 "--image-size", *map(str, SIZE), "--error-maps", str(tmp_path / "maps"), "--num", "1",
+                 "--precision", "fp32", "--markdown"])
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0].split()[:4] == ["method", "RMSE", "REL", "MAE"]
-    result = json.loads(lines[-1])
-    assert result["num_images"] == 2 and result["params"] == 70809 and result["size_mb"] > 0
-    assert 0 <= result["delta_1.25"] <= 100 and result["ms_per_image"] > 0
+    assert lines[0].startswith("D435 (test split, 2 images)")
+    assert lines[1].split()[:4] == ["method", "RMSE", "REL", "MAE"]
+    assert [ln.split()[0] for ln in lines[2:5]] == ["raw", "inpainting", "DFNet"]
+    results = json.loads(lines[-1])["results"]
+    assert set(results) == {"raw", "inpaint", "dfnet"} and set(results["dfnet"]) == {"D435", "all"}
+    dfnet, raw = results["dfnet"]["all"], results["raw"]["all"]
+    assert dfnet["num_images"] == 2 and dfnet["params"] == 70809 and dfnet["size_mb"] > 0
+    assert 0 <= dfnet["delta_1.25"] <= 100 and dfnet["ms_per_image"] > 0
+    # the sensor misses every mask pixel: raw depth is 0 there, so it fails every δ and its MAE is the depth
+    assert raw["delta_1.25"] == 0 and raw["mae"] == pytest.approx(0.7, abs=0.1)
+    inpaint = results["inpaint"]["all"]
+    assert inpaint["delta_1.25"] > 90 and inpaint["mae"] < raw["mae"]  # filled from the plane around the box
     maps = sorted((tmp_path / "maps").glob("*.png"))
     assert len(maps) == 1
     import cv2
 
     assert cv2.imread(str(maps[0])).shape == (SIZE[1], 5 * SIZE[0], 3)
+
+
+def test_validation_split_is_held_out_training_scenes(tiny_root):
+    from transcg.data import TransCGDataset, validation_scenes
+
+    held = validation_scenes(tiny_root, 0.1)
+    assert held == validation_scenes(tiny_root, 0.1) and len(held) == 1  # deterministic; 1 of 2 isolated
+    kw = dict(cameras=(1,), image_size=SIZE, val_fraction=0.1)
+    train_ids = {s[0] for s in TransCGDataset(tiny_root, "train", **kw).samples}
+    val_ids = {s[0] for s in TransCGDataset(tiny_root, "val", **kw).samples}
+    test_ids = {s[0] for s in TransCGDataset(tiny_root, "test", **kw).samples}
+    assert val_ids == set(held) and not (val_ids & train_ids) and not (val_ids & test_ids)
+    assert train_ids | val_ids == {1, 2, 4} and test_ids == {3}
+    assert len({s[0] for s in TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE).samples}) == 3
+    with pytest.raises(ValueError, match="val_fraction"):
+        TransCGDataset(tiny_root, "val", cameras=(1,))
+
+
+def test_random_crop_keeps_the_geometry(tiny_root):
+    """A crop pixel back-projects to the same 3-D point as the full-image pixel it came from."""
+    from transcg.data import TransCGDataset
+
+    full = TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE, augment=False)[0]
+    crop = TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE, augment=False, crop_size=(32, 16))[0]
+    assert crop["depth_gt"].shape == (16, 32) and crop["rgb"].shape == (3, 16, 32)
+    x0, y0 = int(full["cx"] - crop["cx"]), int(full["cy"] - crop["cy"])
+    assert 0 <= x0 <= SIZE[0] - 32 and 0 <= y0 <= SIZE[1] - 16
+    torch.testing.assert_close(crop["depth_gt"], full["depth_gt"][y0:y0 + 16, x0:x0 + 32])
+    assert bool(crop["depth_gt_mask"].any())  # this seeded draw is a mask-centred crop
+    with pytest.raises(ValueError, match="multiples of 16"):
+        TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE, crop_size=(30, 16))
+
+
+def test_decoded_cache_gives_the_same_samples(tiny_root, tmp_path):
+    from transcg.data import TransCGDataset
+
+    plain = TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE, seed=5)
+    cached = TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE, seed=5, cache_dir=tmp_path / "c")
+    assert cached.prepare_cache(progress=False) == len(plain)
+    assert len(list((tmp_path / "c").rglob("*.npz"))) == len(plain)
+    for i in range(len(plain)):
+        a, b = plain[i], cached[i]
+        for key in a:
+            torch.testing.assert_close(a[key], b[key], msg=key)
+
+
+def test_cpu_training_options_run_and_learn(tiny_root, tmp_path):
+    """Crops + the 'auto' precision (bf16 autocast where native) + NHWC: the loss falls."""
+    out = tmp_path / "run"
+    row = train(_config(tiny_root, out, epochs=6, crop_size=(32, 32), precision="auto", channels_last=True,
+                        cache_dir=str(tmp_path / "cache"), lr=3e-3, augment=False, milestones=(5,)))
+    rows = read_log(out)
+    assert rows[-1]["train_loss"] < rows[0]["train_loss"]
+    assert row["eval_num_images"] == 2  # validation at the full working size
+
+
+def test_fp32_training_fallback_without_bf16(tiny_root, tmp_path, without_fast_cpu_paths):
+    from transcg.train import StepRunner
+
+    config = _config(tiny_root, tmp_path / "run", epochs=1, precision="auto")
+    assert StepRunner(config, torch.device("cpu")).precision == "fp32"
+    from transcg.cpu import UnsupportedPrecisionError
+
+    with pytest.raises(UnsupportedPrecisionError):
+        StepRunner(_config(tiny_root, tmp_path / "run", precision="bf16"), torch.device("cpu"))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -136,3 +137,76 @@ METRIC_FLOORS = {"rmse": 1e-3, "rel": 1e-3, "mae": 1e-3, "delta_1.05": 1.0, "del
 def max_relative_metric_diff(metrics: dict, reference: dict) -> float:
     """max over the six metrics of |m − ref| / max(|ref|, floor) (floors: :data:`METRIC_FLOORS`)."""
     return max(abs(metrics[k] - reference[k]) / max(abs(reference[k]), METRIC_FLOORS[k]) for k in METRIC_NAMES)
+
+
+@dataclass(frozen=True)
+class TrainOption:
+    """One way to run a DFNet training step on the CPU (``scripts/bench_dfnet.py --train``)."""
+
+    name: str
+    size: tuple[int, int]  # (width, height) of the training window
+    batch_size: int
+    precision: str  # "fp32" or "bf16" (autocast)
+    channels_last: bool
+
+
+def train_options(bf16: bool) -> list[TrainOption]:
+    """The options worth comparing: full 320×240 vs 160×128 crops, fp32 vs bf16, NCHW vs NHWC."""
+    options = []
+    for size, batch in (((320, 240), 4), ((160, 128), 16)):
+        tag = f"{size[0]}×{size[1]}"
+        for precision in ("fp32", "bf16") if bf16 else ("fp32",):
+            for cl in (False, True):
+                options.append(TrainOption(f"{precision} {'NHWC' if cl else 'NCHW'} {tag}", size, batch, precision, cl))
+    return options
+
+
+def train_step_rates(options: list[TrainOption], repeats: int = 3, rounds: int = 2, seed: int = 0) -> dict[str, dict]:
+    """Median seconds per optimiser step and samples/s of each option.
+
+    Each round times ``repeats`` steps of every option in turn, after one untimed step (so that a
+    noisy, shared machine slows them alike and their ratios stay meaningful). Options are not
+    interleaved step by step: oneDNN's primitive cache (1,024 entries) cannot hold the kernels of
+    every option at once, and re-creating them would be timed instead of the step.
+    """
+    runs = {}
+    for opt in options:
+        torch.manual_seed(seed)
+        fmt = torch.channels_last if opt.channels_last else torch.contiguous_format
+        model = DFNet().train().to(memory_format=fmt)
+        batch = synthetic_batch(opt.batch_size, opt.size[0], opt.size[1], seed=seed)
+        batch["rgb"] = batch["rgb"].contiguous(memory_format=fmt)
+        runs[opt.name] = (opt, model, torch.optim.AdamW(model.parameters(), lr=1e-4), batch, [])
+    loss_fn = DFNetLoss()
+
+    def step(opt, model, optimizer, batch):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=opt.precision == "bf16"):
+            pred = model(batch["rgb"], batch["depth"]).float()
+        loss, _ = loss_fn(pred, batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    for _ in range(rounds):
+        for opt, model, optimizer, batch, times in runs.values():
+            step(opt, model, optimizer, batch)
+            for _ in range(repeats):
+                start = time.perf_counter()
+                step(opt, model, optimizer, batch)
+                times.append(time.perf_counter() - start)
+    out = {}
+    for name, (opt, _, _, _, times) in runs.items():
+        s = statistics.median(times)
+        out[name] = {"s_per_step": s, "samples_per_s": opt.batch_size / s,
+                     "mpix_per_s": opt.batch_size * opt.size[0] * opt.size[1] / s / 1e6,
+                     "batch_size": opt.batch_size, "size": list(opt.size)}
+    return out
+
+
+def loading_rates(dataset, count: int = 24) -> float:
+    """Samples per second that ``dataset[i]`` delivers in this process (first ``count`` items)."""
+    count = min(count, len(dataset))
+    start = time.perf_counter()
+    for i in range(count):
+        dataset[i]
+    return count / (time.perf_counter() - start)

@@ -1,23 +1,40 @@
 """A torch ``Dataset`` over a TransCG-layout folder with the paper's preprocessing and augmentation.
 
-Preprocessing follows the official loader: images resized (nearest) to the working size (default
-320×240), depth outside [depth_min, depth_max] set to 0 (invalid), a loss mask that is the
-transparent mask ∩ valid ground truth in cluttered scenes and all valid ground truth in isolated
-ones. Unlike the official loader, the intrinsics returned are scaled to the working size and
-follow the flips and rotations, so normals computed from them are right.
+Preprocessing follows the paper (Sec. IV): images resized (nearest) to the working size (default
+320×240), depth outside [depth_min, depth_max] set to 0 (invalid), raw depth fed to the network in
+metres, a loss mask that is the transparent mask ∩ valid ground truth in cluttered scenes and all
+valid ground truth in isolated ones. It differs from the official loader, which also fills holes
+by nearest-neighbour interpolation, min–max normalises depth per image and drops raw depth outside
+mean ± c·std. Unlike the official loader, the intrinsics returned are scaled to the working size
+and follow the flips, rotations and crops, so normals computed from them are right.
+
+Splits: ``"train"`` and ``"test"`` as the dataset's metadata lists them, and ``"val"``: a seeded,
+type-stratified share of the *training* scenes (``val_fraction``), held out of ``"train"`` so that
+checkpoints are chosen without looking at the test split (held-out objects).
+
+For CPU training, ``crop_size`` cuts a random window (DFNet is fully convolutional) and
+``cache_dir`` keeps every sample decoded and resized at the working size (``prepare_cache``), so
+that loading never starves the step.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from transcg.dataset import SPLITS, native_image_size, read_intrinsics, read_sample, sample_index
+from transcg.dataset import native_image_size, read_intrinsics, read_metadata, read_sample, read_scene_metadata, sample_index
 from transcg.geometry import scale_intrinsics
+from transcg.io import atomic_path
+
+#: Splits a :class:`TransCGDataset` serves ("val" is carved out of the dataset's train scenes).
+DATA_SPLITS = ("train", "val", "test")
+#: Share of the mask-centred crops (the rest are uniform): cluttered scenes' loss lives on the mask.
+MASK_CROP_PROB = 0.8
 
 
 @dataclass(frozen=True)
@@ -123,11 +140,51 @@ def to_sample_dict(rgb, depth, depth_gt, mask, K, cluttered: bool, depth_min: fl
     }
 
 
+def validation_scenes(root, fraction: float, seed: int = 0) -> list[int]:
+    """Training scenes held out for validation: ``round(fraction · n)`` of each scene type (at
+    least one where ``fraction`` > 0 and the type has two or more scenes), chosen with ``seed``
+    (fixed by default, so training and evaluation hold out the same scenes)."""
+    if not 0.0 <= fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {fraction}")
+    if fraction == 0.0:
+        return []
+    by_type: dict[str, list[int]] = {}
+    for scene_id in read_metadata(root)["train"]:
+        by_type.setdefault(read_scene_metadata(root, scene_id)["type"], []).append(int(scene_id))
+    rng = np.random.default_rng([seed, 7])
+    held = []
+    for scene_type in sorted(by_type):
+        ids = sorted(by_type[scene_type])
+        count = min(len(ids) - 1, max(1, int(round(fraction * len(ids)))))
+        held += [int(i) for i in rng.permutation(ids)[:count]]
+    return sorted(held)
+
+
+def random_crop(maps: dict, K: np.ndarray, size: tuple[int, int], rng: np.random.Generator) -> tuple[dict, np.ndarray]:
+    """A (width, height) window of every map; centred on a random mask pixel with probability
+    :data:`MASK_CROP_PROB` (uniform otherwise); the principal point moves with the window."""
+    h, w = maps["depth"].shape
+    cw, ch = size
+    if cw > w or ch > h:
+        raise ValueError(f"crop {cw}×{ch} is larger than the image {w}×{h}")
+    ys, xs = np.nonzero(maps["mask"])
+    if len(ys) and rng.random() < MASK_CROP_PROB:
+        k = rng.integers(len(ys))
+        x0, y0 = int(xs[k]) - cw // 2, int(ys[k]) - ch // 2
+    else:
+        x0, y0 = int(rng.integers(0, w - cw + 1)), int(rng.integers(0, h - ch + 1))
+    x0, y0 = min(max(x0, 0), w - cw), min(max(y0, 0), h - ch)
+    K = K.copy()
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    return {k: np.ascontiguousarray(v[y0:y0 + ch, x0:x0 + cw]) for k, v in maps.items()}, K
+
+
 class TransCGDataset(Dataset):
     """Samples of a TransCG-layout dataset, preprocessed for DFNet.
 
     Args:
-        root: dataset folder.  split: ``"train"`` or ``"test"``.
+        root: dataset folder.  split: ``"train"``, ``"val"`` or ``"test"`` (see the module docstring).
         cameras: camera numbers to include (1 = D435, 2 = L515).
         scene_types: ``None`` for all, or a subset of ``("isolated", "cluttered")``.
         image_size: working (width, height), default 320×240.
@@ -136,6 +193,11 @@ class TransCGDataset(Dataset):
             augmentation on the train split only.
         seed: augmentation seed; sample ``i`` of epoch ``e`` is augmented with the same random
             numbers in every run (call :meth:`set_epoch` to vary them across epochs).
+        val_fraction: share of the training scenes held out as the ``"val"`` split (0: none).
+        crop_size: (width, height) random window cut after augmentation, or None for the whole
+            image; both multiples of 16.
+        cache_dir: folder of decoded, resized samples (filled on first use or by
+            :meth:`prepare_cache`); None reads the PNGs every time.
 
     Each item is a dict of tensors: ``rgb`` (3, H, W) float32 in [0, 1]; ``depth``, ``depth_gt``
     (H, W) float32 metres (0 = invalid); ``depth_gt_mask`` (H, W) bool transparent mask;
@@ -146,15 +208,24 @@ class TransCGDataset(Dataset):
 
     def __init__(self, root, split: str = "train", cameras=(1, 2), scene_types=None,
                  image_size: tuple[int, int] = (320, 240), depth_min: float = 0.3, depth_max: float = 1.5,
-                 augment: Augmentation | bool | None = None, seed: int = 0):
-        if split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+                 augment: Augmentation | bool | None = None, seed: int = 0, val_fraction: float = 0.0,
+                 crop_size: tuple[int, int] | None = None, cache_dir=None):
+        if split not in DATA_SPLITS:
+            raise ValueError(f"split must be one of {DATA_SPLITS}, got {split!r}")
         if not 0 <= depth_min < depth_max:
             raise ValueError(f"need 0 <= depth_min < depth_max, got {depth_min}, {depth_max}")
+        if crop_size is not None and (len(crop_size) != 2 or min(crop_size) < 16 or any(c % 16 for c in crop_size)):
+            raise ValueError(f"crop_size must be (width, height), multiples of 16, got {crop_size}")
+        if split == "val" and val_fraction <= 0:
+            raise ValueError("split='val' needs val_fraction > 0")
         self.root, self.split = root, split
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min, self.depth_max = float(depth_min), float(depth_max)
-        self.samples = sample_index(root, split, tuple(cameras), scene_types)
+        self.crop_size = None if crop_size is None else (int(crop_size[0]), int(crop_size[1]))
+        self.cache_dir = None if cache_dir is None else Path(cache_dir)
+        held = set(validation_scenes(root, val_fraction)) if split != "test" else set()
+        index = sample_index(root, "test" if split == "test" else "train", tuple(cameras), scene_types)
+        self.samples = [s for s in index if (s[0] in held) == (split == "val")]
         native = native_image_size(root)
         self.K = {c: scale_intrinsics(read_intrinsics(root, c), native, self.image_size) for c in set(cameras)}
         if augment is None:
@@ -171,6 +242,22 @@ class TransCGDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict:
         scene_id, pid, camera, scene_type = self.samples[i]
+        maps, K = self._maps(i), self.K[camera]
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        if self.augmentation is not None:
+            maps, K = augment(maps, K, rng, self.augmentation)
+        if self.crop_size is not None:
+            maps, K = random_crop(maps, K, self.crop_size, rng)
+        return to_sample_dict(maps["rgb"], maps["depth"], maps["depth_gt"], maps["mask"], K,
+                              scene_type == "cluttered", self.depth_min, self.depth_max)
+
+    def _maps(self, i: int) -> dict:
+        """Sample ``i``'s rgb, depth, depth_gt and mask at the working size (from the cache if set)."""
+        path = self._cache_path(i)
+        if path is not None and path.is_file():
+            with np.load(path) as cached:
+                return {k: cached[k] for k in ("rgb", "depth", "depth_gt", "mask")}
+        scene_id, pid, camera, _ = self.samples[i]
         s = read_sample(self.root, scene_id, pid, camera, with_normals=False, with_poses=False)
         size = self.image_size
         maps = {
@@ -179,9 +266,26 @@ class TransCGDataset(Dataset):
             "depth_gt": cv2.resize(s.depth_gt_m, size, interpolation=cv2.INTER_NEAREST),
             "mask": cv2.resize(s.mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0,
         }
-        K = self.K[camera]
-        if self.augmentation is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, i])
-            maps, K = augment(maps, K, rng, self.augmentation)
-        return to_sample_dict(maps["rgb"], maps["depth"], maps["depth_gt"], maps["mask"], K,
-                              scene_type == "cluttered", self.depth_min, self.depth_max)
+        if path is not None:
+            with atomic_path(path, suffix=".npz") as tmp:
+                np.savez(tmp, **maps)
+        return maps
+
+    def _cache_path(self, i: int) -> Path | None:
+        if self.cache_dir is None:
+            return None
+        scene_id, pid, camera, _ = self.samples[i]
+        w, h = self.image_size
+        return self.cache_dir / f"{w}x{h}" / f"scene{scene_id}" / f"{pid}-{camera}.npz"
+
+    def prepare_cache(self, progress: bool = True) -> int:
+        """Decode and resize every sample into ``cache_dir`` now (resumable); returns the count."""
+        from tqdm import tqdm
+
+        if self.cache_dir is None:
+            raise ValueError("prepare_cache needs a cache_dir")
+        for i in tqdm(range(len(self)), desc=f"cache {self.split}", disable=not progress, leave=False):
+            path = self._cache_path(i)
+            if not path.is_file():
+                self._maps(i)
+        return len(self)

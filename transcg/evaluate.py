@@ -33,6 +33,7 @@ class EvalConfig:
     max_samples: int | None = None
     precision: str = "fp32"
     device: str = "cpu"
+    val_fraction: float = 0.1
 
     def __post_init__(self):
         if self.max_samples is not None and self.max_samples < 1:
@@ -56,56 +57,109 @@ def _dataset(config: EvalConfig):
 
     ds = TransCGDataset(config.data_root, split=config.split, cameras=config.cameras,
                         scene_types=config.scene_types, image_size=config.image_size,
-                        depth_min=config.depth_min, depth_max=config.depth_max, augment=False)
+                        depth_min=config.depth_min, depth_max=config.depth_max, augment=False,
+                        val_fraction=config.val_fraction if config.split != "test" else 0.0)
     if len(ds) == 0:
         raise ValueError(f"{config.data_root}: split {config.split!r} has no samples")
     return ds
 
 
-def evaluate_model(model: DFNet, config: EvalConfig, on_sample=None) -> dict:
-    """Table II figures of ``model`` on the split: metrics, ms per image (batch 1), peak memory, size.
+#: Result groups of :func:`evaluate_predictor`: one per camera and both together.
+CAMERA_GROUPS = {1: "D435", 2: "L515"}
 
-    ``on_sample(i, sample, pred)`` is called for every sample (pred: (H, W) float32 numpy).
+
+def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str, dict]:
+    """Table II metrics of ``predict`` on the split, per camera and for all cameras together.
+
+    Args:
+        predict: ``(rgb (1,3,H,W) float [0,1], depth (1,H,W) metres) -> (1,H,W)`` depth in metres,
+            torch tensors at the working size (raw depth, a baseline or a network).
+        config: the split and working size.
+        on_sample: ``on_sample(i, sample, pred)`` for every sample (pred: (H, W) float32 numpy).
+
+    Returns:
+        ``{"D435": r, "L515": r, "all": r}`` (cameras present only), each ``r`` holding the six
+        metrics, ``num_images``, ``num_skipped`` and ``ms_per_image`` (median over images, the
+        first one excluded as warm-up).
     """
-    device = torch.device(config.device)
-    net = build_inference_model(model, config.precision, device)
     ds = _dataset(config)
     n = len(ds) if config.max_samples is None else min(len(ds), config.max_samples)
-    acc, times = MetricAccumulator(), []
-    if device.type == "cuda":
-        torch.cuda.reset_peak_memory_stats(device)
+    accumulators = {"all": MetricAccumulator()}
+    times = {"all": []}
     with torch.inference_mode():
         for i in range(n):
             sample = ds[i]
-            rgb, depth = sample["rgb"][None].to(device), sample["depth"][None].to(device)
+            group = CAMERA_GROUPS[ds.samples[i][2]]
+            rgb, depth = sample["rgb"][None], sample["depth"][None]
             start = time.perf_counter()
-            pred = net(rgb, depth)
-            if device.type == "cuda":
-                torch.cuda.synchronize(device)
-            times.append(time.perf_counter() - start)
-            acc.update(pred.cpu(), sample["depth_gt"][None], sample["initial_loss_mask"][None])
+            pred = predict(rgb, depth)
+            elapsed = time.perf_counter() - start
+            for key in (group, "all"):
+                accumulators.setdefault(key, MetricAccumulator()).update(
+                    pred.cpu().float(), sample["depth_gt"][None], sample["initial_loss_mask"][None])
+                times.setdefault(key, []).append(elapsed)
             if on_sample is not None:
-                on_sample(i, sample, pred[0].cpu().numpy())
-    result = acc.compute()
-    warm = times[1:] if len(times) > 1 else times
+                on_sample(i, sample, pred[0].cpu().float().numpy())
+    results = {}
+    for key in [g for g in CAMERA_GROUPS.values() if g in accumulators] + ["all"]:
+        result = accumulators[key].compute()
+        warm = times[key][1:] if len(times[key]) > 1 else times[key]
+        result["ms_per_image"] = 1000 * statistics.median(warm) if warm else float("nan")
+        results[key] = result
+    return results
+
+
+def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu"):
+    """``predict`` for :func:`evaluate_predictor` from a DFNet (inference path at ``precision``)."""
+    device = torch.device(device)
+    net = build_inference_model(model, precision, device)
+
+    def predict(rgb, depth):
+        pred = net(rgb.to(device), depth.to(device))
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        return pred
+
+    return predict
+
+
+def evaluate_model(model: DFNet, config: EvalConfig, on_sample=None) -> dict:
+    """Table II figures of ``model`` on the split (all cameras together): metrics, ms per image
+    (batch 1), peak memory, size. Per-camera results are under ``"by_camera"``."""
+    device = torch.device(config.device)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    groups = evaluate_predictor(dfnet_predictor(model, config.precision, device), config, on_sample)
+    result = dict(groups["all"])
     result.update({
-        "ms_per_image": 1000 * statistics.median(warm),
         "peak_mb": (torch.cuda.max_memory_allocated(device) / 1e6 if device.type == "cuda" else peak_rss_mb()),
         "peak_memory_kind": "cuda_allocated" if device.type == "cuda" else "process_rss",
         "size_mb": model_size_mb(model),
         "params": count_parameters(model),
-        "num_samples": n,
+        "num_samples": groups["all"]["num_images"] + groups["all"]["num_skipped"],
+        "by_camera": {k: v for k, v in groups.items() if k != "all"},
     })
     return result
 
 
+TABLE_HEADER = (f"{'method':<12} {'RMSE':>7} {'REL':>7} {'MAE':>7} {'δ1.05':>7} {'δ1.10':>7} {'δ1.25':>7} "
+                f"{'mem MB':>8} {'ms/img':>8} {'size MB':>8}")
+
+
+def table_row(name: str, result: dict) -> str:
+    """One Table II row; ``peak_mb`` / ``size_mb`` print as "-" where a method has none."""
+    vals = [result[m] for m in METRIC_NAMES]
+
+    def opt(key, fmt):
+        return format(result[key], fmt) if result.get(key) is not None else f"{'-':>8}"
+
+    return (f"{name:<12} {vals[0]:7.3f} {vals[1]:7.3f} {vals[2]:7.3f} {vals[3]:7.2f} {vals[4]:7.2f} {vals[5]:7.2f} "
+            f"{opt('peak_mb', '8.0f')} {result['ms_per_image']:8.1f} {opt('size_mb', '8.2f')}")
+
+
 def format_table_row(name: str, result: dict) -> str:
     """The paper's Table II header and one row for ``result`` (from :func:`evaluate_model`)."""
-    head = f"{'method':<12} {'RMSE':>7} {'REL':>7} {'MAE':>7} {'δ1.05':>7} {'δ1.10':>7} {'δ1.25':>7} {'mem MB':>8} {'ms/img':>8} {'size MB':>8}"
-    vals = [result[m] for m in METRIC_NAMES]
-    row = (f"{name:<12} {vals[0]:7.3f} {vals[1]:7.3f} {vals[2]:7.3f} {vals[3]:7.2f} {vals[4]:7.2f} {vals[5]:7.2f} "
-           f"{result['peak_mb']:8.0f} {result['ms_per_image']:8.1f} {result['size_mb']:8.2f}")
-    return head + "\n" + row
+    return TABLE_HEADER + "\n" + table_row(name, result)
 
 
 def _colorize(values: np.ndarray, lo: float, hi: float, invalid: np.ndarray | None = None) -> np.ndarray:

@@ -6,6 +6,13 @@ or a JSON file (``scripts/train_dfnet.py``). Under ``torchrun`` (``WORLD_SIZE`` 
 trains on its shard (DistributedSampler) with DistributedDataParallel: NCCL on CUDA, gloo on CPU;
 ``batch_size`` is the global batch, split evenly over the processes.
 
+CPU training (2 cores cannot run the paper's schedule at 320×240): ``crop_size`` trains on random
+windows (DFNet is fully convolutional; evaluation stays at the full working size), ``precision``
+"auto" runs the forward pass under bf16 autocast where the CPU has native bf16 (AMX/AVX512_BF16,
+see :mod:`transcg.cpu`) and in fp32 elsewhere, ``channels_last`` uses NHWC activations, and
+``cache_dir`` keeps decoded, resized samples. ``scripts/bench_dfnet.py --train`` measures each.
+Checkpoints are chosen on ``eval_split="val"``: ``val_fraction`` of the training scenes, held out.
+
 Outputs in ``out_dir``: ``log.csv`` (one row per epoch), ``tb/`` (TensorBoard), ``checkpoints/``
 (resumable, see :mod:`transcg.checkpoint`), ``last.safetensors`` and ``best.safetensors`` (the
 weights of the last and the best-RMSE epoch, each with its config JSON beside it).
@@ -28,6 +35,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
 from transcg.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from transcg.cpu import resolve_precision
 from transcg.loss import DFNetLoss, LossConfig
 from transcg.metrics import MetricAccumulator
 from transcg.io import atomic_write_text
@@ -53,8 +61,13 @@ class TrainConfig:
     cameras: tuple[int, ...] = (1, 2)
     scene_types: tuple[str, ...] | None = None
     augment: bool = True
-    eval_split: str | None = "test"
+    eval_split: str | None = "val"
+    val_fraction: float = 0.1
     eval_every: int = 1
+    crop_size: tuple[int, int] | None = None
+    precision: str = "auto"
+    channels_last: bool = True
+    cache_dir: str | None = None
     max_steps_per_epoch: int | None = None
     num_workers: int = 2
     seed: int = 0
@@ -75,6 +88,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig: need 0 <= depth_min < depth_max, got {self.depth_min}, {self.depth_max}")
         if self.max_steps_per_epoch is not None and self.max_steps_per_epoch < 1:
             raise ValueError("TrainConfig.max_steps_per_epoch must be >= 1 or None")
+        if self.eval_split not in (None, "val", "test"):
+            raise ValueError(f"TrainConfig.eval_split must be 'val', 'test' or None, got {self.eval_split!r}")
+        if self.eval_split == "val" and self.val_fraction <= 0:
+            raise ValueError("TrainConfig.eval_split='val' needs val_fraction > 0")
 
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
@@ -109,8 +126,10 @@ def _datasets(config: TrainConfig):
     from transcg.data import TransCGDataset
 
     common = dict(cameras=config.cameras, scene_types=config.scene_types, image_size=config.image_size,
-                  depth_min=config.depth_min, depth_max=config.depth_max, seed=config.seed)
-    train = TransCGDataset(config.data_root, split="train", augment=None if config.augment else False, **common)
+                  depth_min=config.depth_min, depth_max=config.depth_max, seed=config.seed,
+                  val_fraction=config.val_fraction, cache_dir=config.cache_dir)
+    train = TransCGDataset(config.data_root, split="train", augment=None if config.augment else False,
+                           crop_size=config.crop_size, **common)
     evaluation = None
     if config.eval_split and config.eval_every:
         evaluation = TransCGDataset(config.data_root, split=config.eval_split, augment=False, **common)
@@ -124,7 +143,26 @@ def _to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
-def _train_epoch(model, loader, loss_fn, optimizer, device, config, rank, epoch, step_hook) -> dict:
+class StepRunner:
+    """The forward pass as ``config`` sets it up: bf16 autocast where it is native, NHWC input."""
+
+    def __init__(self, config: TrainConfig, device: torch.device):
+        self.precision = resolve_precision(config.precision, device)
+        self.device_type = device.type
+        self.memory_format = torch.channels_last if config.channels_last else torch.contiguous_format
+
+    def prepare(self, model: torch.nn.Module) -> torch.nn.Module:
+        """Move ``model``'s parameters to the chosen memory format (in place)."""
+        return model.to(memory_format=self.memory_format)
+
+    def forward(self, net, batch: dict) -> torch.Tensor:
+        """Predicted depth (B, H, W) float32 metres."""
+        rgb = batch["rgb"].contiguous(memory_format=self.memory_format)
+        with torch.autocast(self.device_type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
+            return net(rgb, batch["depth"]).float()
+
+
+def _train_epoch(model, loader, loss_fn, optimizer, device, config, rank, epoch, step_hook, runner) -> dict:
     from tqdm import tqdm
 
     model.train()
@@ -135,7 +173,7 @@ def _train_epoch(model, loader, loss_fn, optimizer, device, config, rank, epoch,
         if steps >= total:
             break
         batch = _to_device(batch, device)
-        loss, parts = loss_fn(model(batch["rgb"], batch["depth"]), batch)
+        loss, parts = loss_fn(runner.forward(model, batch), batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -223,7 +261,8 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     train_set, eval_set = _datasets(config)
-    model = DFNet(**config.model).to(device)
+    runner = StepRunner(config, device)
+    model = runner.prepare(DFNet(**config.model).to(device))
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(config.milestones), config.gamma)
     start_epoch, best = 0, math.inf
@@ -244,7 +283,7 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     row = rows[-1] if rows else {}
     for epoch in range(start_epoch, config.epochs):
         row, best = _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn, optimizer,
-                               scheduler, device, config, rank, world, best, step_hook)
+                               scheduler, device, config, rank, world, best, step_hook, runner)
         if rank == 0:
             rows.append(row)
             _write_log(out_dir, rows)
@@ -260,12 +299,12 @@ def train(config: TrainConfig, step_hook=None) -> dict:
 
 
 def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn, optimizer, scheduler,
-               device, config, rank, world, best, step_hook):
+               device, config, rank, world, best, step_hook, runner):
     sampler.set_epoch(epoch)
     train_set.set_epoch(epoch)
     start = time.perf_counter()
     lr = optimizer.param_groups[0]["lr"]
-    losses = _train_epoch(net, loader, loss_fn, optimizer, device, config, rank, epoch, step_hook)
+    losses = _train_epoch(net, loader, loss_fn, optimizer, device, config, rank, epoch, step_hook, runner)
     row = {"epoch": epoch, "lr": lr, **losses}
     scheduler.step()
     if eval_set is not None and (epoch + 1) % config.eval_every == 0:
