@@ -54,6 +54,9 @@ class TrialsOptions:
     detector_weights: str | None = None
     strip_dir: str | None = None
     max_failures: int = 3
+    drop_xyz: tuple | None = None
+    home_joints: tuple | None = None
+    tracker_pose: tuple | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -70,6 +73,12 @@ class TrialsOptions:
             raise ValueError("--backend real needs --real-config PATH (see envs/real/config.py)")
         if self.execute and self.backend != "real":
             raise ValueError("--execute applies to --backend real only")
+        if self.backend != "real" and (self.home_joints is not None or self.tracker_pose is not None):
+            raise ValueError("--home-joints and --tracker-pose apply to --backend real only")
+        for name, n in (("drop_xyz", 3), ("home_joints", 6), ("tracker_pose", 16)):
+            value = getattr(self, name)
+            if value is not None and len(value) != n:
+                raise ValueError(f"--{name.replace('_', '-')} needs {n} numbers, got {len(value)}")
 
     def experiment_seeds(self) -> list[int]:
         """One scene seed per experiment, the same for every depth source."""
@@ -84,11 +93,13 @@ def make_trials_backend(opts: TrialsOptions):
     from envs.backends import backend_from_options
 
     if opts.backend == "real":
+        tracker = None if opts.tracker_pose is None else np.asarray(opts.tracker_pose, dtype=np.float64).reshape(4, 4)
         return backend_from_options("real", real_config=opts.real_config, execute=opts.execute,
-                                    num_objects=opts.objects)[0]
+                                    num_objects=opts.objects, drop_xyz=opts.drop_xyz,
+                                    home_joints=opts.home_joints, T_world_tracker=tracker)[0]
     return backend_from_options(opts.backend, engine=opts.physics, camera=opts.camera, quality=opts.quality,
                                 image_size=tuple(opts.image_size), scene_type="cluttered", split=opts.split,
-                                num_objects=opts.objects, objects_dir=opts.objects_dir)[0]
+                                num_objects=opts.objects, objects_dir=opts.objects_dir, drop_xyz=opts.drop_xyz)[0]
 
 
 def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,

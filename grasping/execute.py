@@ -250,3 +250,28 @@ def _final_outcome(rig: Rig, details: dict) -> GraspOutcome:
     if holding:
         return GraspOutcome(True, "success", details, object_id)
     return GraspOutcome(False, "slipped", details)
+
+
+def place_at(rig: Rig, drop_xyz_world, config: ExecuteConfig = ExecuteConfig()) -> MotionResult:
+    """Carry a held object to the world position ``drop_xyz_world`` (3,) metres and let it go.
+
+    The gripper keeps its orientation: straight up to the drop height (if it is below it), then
+    straight across to the drop point, then open. Returns the last motion's result; the gripper
+    opens whatever happened (a drop pose outside the workspace is where the paper's grasped
+    objects leave the table).
+    """
+    drop = np.asarray(drop_xyz_world, dtype=np.float64)
+    if drop.shape != (3,) or not np.all(np.isfinite(drop)):
+        raise ValueError(f"drop_xyz_world must be 3 finite numbers (metres), got {drop_xyz_world!r}")
+    T_base_world = np.linalg.inv(rig.T_world_base)
+    T_up = rig.T_world_base @ rig.arm.tcp_pose()
+    res = MotionResult(True)
+    if T_up[2, 3] < drop[2] - 1e-3:
+        T_up[2, 3] = drop[2]
+        res = rig.arm.move_linear(T_base_world @ T_up, config.transit_speed_mps, config.accel_mps2)
+    if res.completed:
+        T_drop = T_up.copy()
+        T_drop[:3, 3] = drop
+        res = rig.arm.move_linear(T_base_world @ T_drop, config.transit_speed_mps, config.accel_mps2)
+    rig.gripper.open()
+    return res

@@ -4,13 +4,15 @@ An *experiment* puts K objects on the table and grasps until every object has be
 object has failed ``max_failures`` (3) times. Each attempt: capture a frame, ask the policy for one
 grasp, execute it. Per experiment and in total (DESIGN.md §4):
 
-- success rate    = #successful attempts / #attempts
-- completion rate = #grasped objects / #objects
+- paper success rate = #objects / #attempts (the paper's definition: 37 / 46 = 80.4 %)
+- our success rate   = #successful attempts / #attempts
+- completion rate    = #grasped objects / #objects
 
-The paper writes the success rate as #objects / #attempts (37 / 46 = 80.4 %), which is the same
-number when every object is grasped (100 % completion, as in all its experiments); counting
-successful attempts keeps it meaningful when objects are left over (objects / attempts exceeds
-100 % when an experiment ends early).
+The two success rates are the same number when every object is grasped (100 % completion, as in
+all the paper's experiments); successful attempts / attempts stays meaningful when objects are
+left over (objects / attempts exceeds 100 % when an experiment ends early), so both are reported.
+Our success and the completion rate are binomial proportions and come with Wilson 95 % score
+intervals (:func:`wilson_interval`); the paper's ratio is not a proportion and has none.
 
 Nothing here knows about simulation: a backend implements :class:`GraspTable` (sim or real) and
 the caller supplies a *policy* ``policy(frame) -> grasp row (17 floats, camera frame) | None``.
@@ -186,11 +188,31 @@ def _rate(num: int, den: int) -> float | None:
     return None if den == 0 else num / den
 
 
+def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float] | None:
+    """Wilson score interval (lo, hi) of a proportion k / n at the normal quantile ``z``
+    (1.96: 95 %); ``None`` when n = 0. Unlike the normal approximation it stays inside [0, 1]
+    and is sensible at k = n, where small trials usually are."""
+    if n == 0:
+        return None
+    if not 0 <= k <= n:
+        raise ValueError(f"wilson_interval needs 0 <= k <= n, got k={k}, n={n}")
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
 def counts(n_objects: int, n_attempts: int, n_grasped: int, n_success: int) -> dict:
-    """The Table V figures from raw counts (rates ``None`` when undefined)."""
+    """The Table V figures from raw counts (rates and intervals ``None`` when undefined)."""
     return {"num_objects": n_objects, "num_attempts": n_attempts, "num_grasped": n_grasped,
-            "num_successes": n_success, "success_rate": _rate(n_success, n_attempts),
-            "completion_rate": _rate(n_grasped, n_objects)}
+            "num_successes": n_success, "paper_success_rate": _rate(n_objects, n_attempts),
+            "success_rate": _rate(n_success, n_attempts), "success_ci95": _as_list(wilson_interval(n_success, n_attempts)),
+            "completion_rate": _rate(n_grasped, n_objects),
+            "completion_ci95": _as_list(wilson_interval(n_grasped, n_objects))}
+
+
+def _as_list(interval):
+    return None if interval is None else list(interval)  # JSON-ready, equal after a round trip
 
 
 def total(experiments: Iterable[ExperimentRecord]) -> dict:
@@ -242,25 +264,38 @@ def _record(index: int, attempt: int, result: AttemptResult, grasp: np.ndarray, 
                          float(d.get("peak_force_n", 0.0)), ";".join(d.get("contacts", ())))
 
 
-def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> str:
-    """The paper's Table V as text: objects, attempts, success and completion rate per experiment
-    and in total."""
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
+
+
+def _ci(interval) -> str:
+    return "" if interval is None else f" [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
+
+
+TABLE_V_HEADER = ("experiment", "objects", "attempts", "paper success (objects/attempts)",
+                  "success (successes/attempts) [95% CI]", "completion (grasped/objects) [95% CI]",
+                  "grasped", "end")
+
+
+def table_v_rows(experiments: Iterable[ExperimentRecord]) -> list[tuple[str, ...]]:
+    """Table V cells per experiment and the total, in the order of :data:`TABLE_V_HEADER`."""
     exps = list(experiments)
-
-    def pct(x):
-        return "    -" if x is None else f"{100 * x:5.1f} %"
-
-    lines = [title] if title else []
-    lines.append(f"{'experiment':>10} | {'objects':>7} | {'attempts':>8} | {'success rate':>12} | "
-                 f"{'completion rate':>15} | {'grasped':>7} | end")
-    lines.append("-" * len(lines[-1]))
     rows = [(str(e.index + 1), e.counts, e.end_reason) for e in exps] + [("total", total(exps), "")]
-    for name, c, end in rows:
-        lines.append(f"{name:>10} | {c['num_objects']:>7} | {c['num_attempts']:>8} | "
-                     f"{pct(c['success_rate']):>12} | {pct(c['completion_rate']):>15} | "
-                     f"{c['num_grasped']:>7} | {end}")
-    lines.append("success rate = successful attempts / attempts (= the paper's objects / attempts at 100 % "
-                 "completion); completion rate = grasped objects / objects")
+    return [(name, str(c["num_objects"]), str(c["num_attempts"]), _pct(c["paper_success_rate"]),
+             _pct(c["success_rate"]) + _ci(c["success_ci95"]), _pct(c["completion_rate"]) + _ci(c["completion_ci95"]),
+             str(c["num_grasped"]), end) for name, c, end in rows]
+
+
+def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> str:
+    """The paper's Table V as text: objects, attempts, both success rates and the completion rate
+    (with Wilson 95 % intervals) per experiment and in total."""
+    rows = table_v_rows(experiments)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(TABLE_V_HEADER)]
+    line = lambda cells: " | ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
+    lines = [title] if title else []
+    lines += [line(TABLE_V_HEADER), "-" * len(line(TABLE_V_HEADER))] + [line(r) for r in rows]
+    lines.append("paper success = objects / attempts (the paper's Table V); success = successful attempts / "
+                 "attempts; completion = grasped objects / objects; [95% CI] = Wilson score interval")
     return "\n".join(lines)
 
 

@@ -40,6 +40,14 @@ DETECTOR_HELP = ("analytic (antipodal sampling on the cloud, grasping/baseline.p
                  "(AP 21.2 vs 13.4 on ground-truth depth)")
 
 
+def floats(text: str) -> tuple:
+    """``"0.1,0.2,0.3"`` -> (0.1, 0.2, 0.3) (an argparse type)."""
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--experiments", type=int, default=5, help="number of experiments E (default 5, as the paper)")
@@ -57,6 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--objects-dir", help="folder of your own meshes (OBJ/STL/PLY, metres) to use as the objects")
     p.add_argument("--real-config", help="envs.real config file (JSON/YAML) for --backend real")
     p.add_argument("--execute", action="store_true", help="real backend: really move the arm (default: dry run)")
+    p.add_argument("--drop-xyz", type=floats, help="X,Y,Z world position (m) where grasped objects are released, "
+                   "outside the objects' area (default: sim -0.15,0.40,0.30; real: the config's cell.drop_xyz_m)")
+    p.add_argument("--home-joints", type=floats, help="real backend: 6 home joint angles in rad (default: the "
+                   "config's cell.home_joints_rad, else the angles at connection); checked against the workspace")
+    p.add_argument("--tracker-pose", type=floats, help="real backend: T_world_tracker as 16 numbers, row-major "
+                   "(default: the config's cell.T_world_tracker; without one, objects are only counted)")
     p.add_argument("--dfnet-weights", help="DFNet .safetensors (default transcg/weights/dfnet.safetensors)")
     p.add_argument("--detector-weights", help="detector .safetensors (default grasping/weights/detector.safetensors)")
     p.add_argument("--json", help="write every experiment and attempt, and the totals, to this JSON file")
@@ -75,7 +89,7 @@ def options_from_args(args):
         backend=args.backend, physics=args.physics, camera=args.camera, quality=args.quality,
         image_size=args.image_size, split=args.split, objects_dir=args.objects_dir, real_config=args.real_config,
         execute=args.execute, dfnet_weights=args.dfnet_weights, detector_weights=args.detector_weights,
-        strip_dir=args.strip)
+        strip_dir=args.strip, drop_xyz=args.drop_xyz, home_joints=args.home_joints, tracker_pose=args.tracker_pose)
 
 
 def main(argv=None) -> dict:

@@ -15,7 +15,7 @@ import pytest
 
 from grasping.devices import Frame
 from grasping.execute import GraspOutcome
-from grasping.trials import (AttemptResult, ProtocolState, TrialConfig, format_table_v, results_dict,
+from grasping.trials import (AttemptResult, ProtocolState, TrialConfig, format_table_v, results_dict, wilson_interval,
                              run_experiment, write_csv, write_json)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -85,7 +85,12 @@ def test_table_v_json_and_csv_add_up(tmp_path):
                                                      ("success", 3)]), lambda f: ROW, 1, 2)]
     runs = {"gt": exps}
     text = format_table_v(exps, title="T")
-    assert "total" in text and " 5 |        6 |       83.3 %" in text
+    total_row = next(line for line in text.splitlines() if line.strip().startswith("total"))
+    cells = [c.strip() for c in total_row.split("|")]
+    # 5 objects, 6 attempts: paper 5/6, ours 5 successes / 6 attempts, completion 5/5
+    assert cells[:4] == ["total", "5", "6", "83.3 %"]
+    assert cells[4] == "83.3 % [44, 97]" and cells[5] == "100.0 % [57, 100]"
+    assert "paper success (objects/attempts)" in text and "success (successes/attempts)" in text
     write_json(tmp_path / "r.json", runs, {"note": "x"})
     write_csv(tmp_path / "r.csv", runs)
     data = json.loads((tmp_path / "r.json").read_text())
@@ -95,6 +100,24 @@ def test_table_v_json_and_csv_add_up(tmp_path):
     rows = list(csv.DictReader((tmp_path / "r.csv").open()))
     assert len(rows) == 6 and [r["kind"] for r in rows].count("success") == 5
     assert all(r["contact"] == "" for r in rows)
+
+
+def test_paper_and_our_success_rates_differ_when_objects_are_left():
+    # 3 objects; object 1 fails three times: paper 3 objects / 3 attempts = 100 %, ours 0 / 3.
+    exp = run_experiment(ScriptedTable([1, 2, 3], [("empty", 1)] * 3), lambda f: ROW)
+    c = exp.counts
+    assert c["paper_success_rate"] == 1.0 and c["success_rate"] == 0.0 and c["completion_rate"] == 0.0
+    assert c["success_ci95"] == pytest.approx([0.0, 0.5615], abs=1e-4)
+
+
+def test_wilson_interval_known_values():
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(37, 46) == pytest.approx((0.6683, 0.8935), abs=1e-4)  # the paper's 80.4 %
+    lo, hi = wilson_interval(10, 10)
+    assert lo == pytest.approx(0.7225, abs=1e-4) and hi == pytest.approx(1.0)
+    assert wilson_interval(0, 0) is None
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
 
 
 # ----------------------------------------------------------------------------- simulation smoke
@@ -307,3 +330,66 @@ def test_grasp_trials_script_sensor_models_and_engines(tmp_path, physics, camera
         assert run["total"]["num_attempts"] == sum(len(e["attempt_list"]) for e in run["experiments"])
     seeds = {name: [e["seed"] for e in run["experiments"]] for name, run in results["runs"].items()}
     assert len({tuple(s) for s in seeds.values()}) == 1  # identical scenes for every depth source
+
+
+def test_real_backend_carries_a_grasped_object_to_the_config_drop_point(real_cell):
+    import dataclasses
+
+    from envs.backends.real import RealBackend, RealBackendConfig
+    from envs.real.config import CellPoses
+    from envs.real.kinematics import vector_to_pose
+    from grasping.execute import ExecuteConfig
+
+    config, events = real_cell
+    real = dataclasses.replace(config(True), cell=CellPoses(drop_xyz_m=(-0.3, 0.2, 0.35)))
+    cfg = RealBackendConfig(real_config=real, execute=True, num_objects=1, execute_config=ExecuteConfig(hold_s=0.0))
+    with RealBackend(cfg) as backend:
+        backend.reset(0)
+        exp = run_experiment(backend, lambda frame: camera_grasp(frame, (-0.5, -0.1, 0.12)))
+    assert exp.end_reason == "clear" and exp.attempts[0].kind == "success"
+    moves = [vector_to_pose(m[1])[:3, 3] for m in motions(events) if m[0] == "moveL"]
+    # pre-grasp, approach, lift to 0.25, up to the drop height, across to the drop point, retreat
+    np.testing.assert_allclose(moves[3], [-0.5, -0.1, 0.35], atol=1e-6)
+    np.testing.assert_allclose(moves[4], [-0.3, 0.2, 0.35], atol=1e-6)
+    lines = [e[1] if e[0] == "robotiq" else e[0] for e in events.items]
+    fifth = [i for i, n in enumerate(lines) if n == "moveL"][4]
+    assert any(n.startswith("SET POS 0") for n in lines[fifth:])  # released at the drop point
+
+
+def test_real_cell_poses_outside_the_workspace_are_refused(real_cell, tmp_path):
+    import dataclasses
+
+    from envs.backends.real import RealBackend, RealBackendConfig
+    from envs.real.config import CellPoses
+
+    config, _ = real_cell
+    with pytest.raises(ValueError, match="drop_xyz_m.*outside the workspace"):
+        dataclasses.replace(config(False), cell=CellPoses(drop_xyz_m=(0.5, 0.0, 0.3)))  # x above -0.2
+    with pytest.raises(ValueError, match="home_joints_rad put the TCP"):
+        dataclasses.replace(config(False), cell=CellPoses(home_joints_rad=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)))
+    ok = dataclasses.replace(config(False), cell=CellPoses(drop_xyz_m=(-0.3, 0.2, 0.35), home_joints_rad=tuple(HOME_Q)))
+    with pytest.raises(ValueError, match="drop_xyz_m"):  # a command-line value is checked the same way
+        RealBackend(RealBackendConfig(real_config=ok, drop_xyz_m=(-0.3, 0.2, 0.9)))
+    backend = RealBackend(RealBackendConfig(real_config=ok, home_joints=tuple(HOME_Q + 0.1)))
+    assert backend.cell.drop_xyz_m == (-0.3, 0.2, 0.35)  # from the file
+    np.testing.assert_allclose(backend.cell.home_joints_rad, HOME_Q + 0.1)  # the override wins
+
+
+def test_grasp_trials_script_passes_cell_poses_to_the_real_backend(real_cell, tmp_path):
+    sys.path.insert(0, str(REPO / "scripts"))
+    from grasp_trials import main
+
+    config, events = real_cell
+    cfg = config(False)
+    path = tmp_path / "real.json"
+    path.write_text(json.dumps({"arm": {"robot_ip": "127.0.0.1", "tcp_offset": list(TCP_OFFSET), "poll_period_s": 0.001},
+                                "gripper": {"port": cfg.gripper.port}, "calibration_path": str(cfg.calibration_path),
+                                "camera": {"model": "d435", "serial": "123", "color_size": [6, 4]},
+                                "safety": {"workspace_min_m": [-0.8, -0.5, 0.02], "workspace_max_m": [-0.2, 0.3, 0.6]},
+                                "cell": {"drop_xyz_m": [-0.3, 0.2, 0.35]}}))
+    base = ["--backend", "real", "--real-config", str(path), "--experiments", "1", "--objects", "2",
+            "--depth", "raw", "--no-progress"]
+    results = main(base + ["--home-joints", ",".join(map(str, HOME_Q))])
+    assert results["config"]["home_joints"] == list(HOME_Q) and results["experiments"][0]["num_objects"] == 2
+    with pytest.raises(SystemExit, match="outside the workspace"):
+        main(base + ["--drop-xyz", "0.5,0,0.3"])

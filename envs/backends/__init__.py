@@ -23,24 +23,34 @@ def make_backend(name: str, config):
 
 
 def backend_from_options(name: str, *, real_config=None, execute: bool = False, num_objects=None,
-                         object_names=None, **sim_options):
+                         object_names=None, drop_xyz=None, home_joints=None, T_world_tracker=None,
+                         **sim_options):
     """A backend from the env's plain options, and its camera image size (width, height).
 
     ``sim_options`` are :class:`envs.backends.sim.SimBackendConfig` fields; ``real_config`` (a
     config file path) and ``execute`` are for the real backend, which takes ``num_objects`` as
-    the count the operator placed (default 8).
+    the count the operator placed (default 8). ``drop_xyz`` (world, metres) overrides where
+    grasped objects are released (both backends); ``home_joints`` (6,) and ``T_world_tracker``
+    (4×4) override the real config file's ``cell`` (checked against its workspace).
     """
     if name == "real":
         from envs.backends.real import RealBackendConfig
 
         count = num_objects if isinstance(num_objects, int) else (num_objects or (8, 8))[-1]
-        backend = make_backend("real", RealBackendConfig(config_path=real_config, execute=execute,
-                                                         num_objects=int(count)))
+        tracker = None if T_world_tracker is None else tuple(map(tuple, T_world_tracker))
+        backend = make_backend("real", RealBackendConfig(
+            config_path=real_config, execute=execute, num_objects=int(count),
+            drop_xyz_m=None if drop_xyz is None else tuple(drop_xyz),
+            home_joints=None if home_joints is None else tuple(home_joints), T_world_tracker=tracker))
         return backend, tuple(backend.real_config.camera.color_size)
     if execute:
         raise ValueError("execute applies to backend='real' only")
+    if home_joints is not None or T_world_tracker is not None:
+        raise ValueError("home_joints and T_world_tracker apply to backend='real' only")
     from envs.backends.sim import SimBackendConfig
 
+    if drop_xyz is not None:
+        sim_options["drop_xyz"] = tuple(drop_xyz)
     config = SimBackendConfig(num_objects=num_objects, object_names=None if object_names is None else tuple(object_names),
                               **sim_options)
     return make_backend(name, config), tuple(config.image_size)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grasping.execute import ExecuteConfig, GraspOutcome, execute_grasp, tcp_goal_world
+from grasping.execute import ExecuteConfig, GraspOutcome, execute_grasp, place_at, tcp_goal_world
 from grasping.trials import AttemptResult
 
 log = logging.getLogger(__name__)
@@ -33,11 +33,14 @@ class RealBackendConfig:
             or give ``real_config`` directly.
         execute: send motions (``False`` = dry run).
         num_objects: objects the operator placed (without a tracker the only count there is).
-        T_world_drop: world TCP pose where a grasped object is released (``None``: at the lift).
-        home_joints: (6,) home joint angles (``None``: the angles when the rig connected).
+        drop_xyz_m: world position where a grasped object is carried and released, outside the
+            objects' area (``None``: the config file's ``cell.drop_xyz_m``; neither: at the lift).
+        home_joints: (6,) home joint angles (``None``: the config file's ``cell.home_joints_rad``;
+            neither: the angles when the rig connected).
         joint_speed_rps, joint_accel_rps2: caps of the moves home.
-        T_world_tracker: 4×4 pose of the tracker in the world (``None``: objects are not tracked,
-            only counted).
+        T_world_tracker: 4×4 pose of the tracker in the world (``None``: the config file's
+            ``cell.T_world_tracker``; neither: objects are not tracked, only counted).
+        These three (from the command line or the file) are checked against the safety workspace.
         marker_max_dist_m: an attempt is blamed on a marker within this distance of the grasp.
         execute_config: the grasp execution parameters.
     """
@@ -45,7 +48,7 @@ class RealBackendConfig:
     config_path: str | None = None
     execute: bool = False
     num_objects: int = 8
-    T_world_drop: tuple | None = None
+    drop_xyz_m: tuple | None = None
     home_joints: tuple | None = None
     joint_speed_rps: float = 0.3
     joint_accel_rps2: float = 0.5
@@ -62,6 +65,19 @@ class RealBackendConfig:
             raise ValueError(f"num_objects must be in 1..50, got {self.num_objects}")
 
 
+def _merged_cell(config: RealBackendConfig, real_config):
+    """The trials' cell poses: the backend's (command-line) values over the config file's,
+    checked against the workspace box and joint limits."""
+    from envs.real.config import CellPoses, check_cell_in_workspace
+
+    file = real_config.cell
+    pick = lambda ours, theirs: theirs if ours is None else ours  # noqa: E731
+    cell = CellPoses(pick(config.drop_xyz_m, file.drop_xyz_m), pick(config.home_joints, file.home_joints_rad),
+                     pick(config.T_world_tracker, file.T_world_tracker))
+    check_cell_in_workspace(cell, real_config.arm, real_config.safety, np.asarray(real_config.T_world_base))
+    return cell
+
+
 class RealBackend:
     """The real cell as a ``GraspTable``; a context manager (the rig stays open until ``close``)."""
 
@@ -73,6 +89,7 @@ class RealBackend:
                                                                        execute=config.execute)
         if config.real_config is not None and self.real_config.execute != config.execute:
             raise ValueError("real_config.execute and RealBackendConfig.execute disagree")
+        self.cell = _merged_cell(config, self.real_config)
         self._stack, self.rig, self.home_q = ExitStack(), None, None
         self._all, self._left, self.last_frame = (), [], None
 
@@ -90,7 +107,7 @@ class RealBackend:
         from envs.real import real_rig
 
         self.rig = self._stack.enter_context(real_rig(self.real_config))
-        home = self.config.home_joints
+        home = self.cell.home_joints_rad
         self.home_q = np.asarray(home if home is not None else self.rig.arm.joint_positions(), dtype=np.float64)
         self._home_xyz = self.rig.arm.tcp_pose()[:3, 3].copy() if home is None else None
 
@@ -135,14 +152,14 @@ class RealBackend:
         return (self.last_frame or self.capture()).rgb
 
     def _tracking(self) -> bool:
-        return self.rig.tracker is not None and self.config.T_world_tracker is not None
+        return self.rig.tracker is not None and self.cell.T_world_tracker is not None
 
     def target_of(self, grasp, T_world_cam) -> int | None:
         """The tracked marker nearest the grasp's fingertip centre, if a tracker sees one near it."""
         if not self._tracking():
             return None
         T_goal, _ = tcp_goal_world(self.rig, grasp, "camera", T_world_cam)
-        T_world_tracker = np.asarray(self.config.T_world_tracker, dtype=np.float64)
+        T_world_tracker = np.asarray(self.cell.T_world_tracker, dtype=np.float64)
         best, key = self.config.marker_max_dist_m, None
         for k, pose in self.rig.tracker.poses().items():
             d = np.linalg.norm((T_world_tracker @ pose.T_tracker_marker)[:3, 3] - T_goal[:3, 3])
@@ -173,12 +190,10 @@ class RealBackend:
         return AttemptResult(outcome, target, removed)
 
     def _release(self) -> None:
-        if self.config.T_world_drop is not None:
-            T_base_world = np.linalg.inv(self.rig.T_world_base)
-            c = self.config.execute_config
-            self.rig.arm.move_linear(T_base_world @ np.asarray(self.config.T_world_drop), c.transit_speed_mps,
-                                     c.accel_mps2)
-        self.rig.gripper.open()
+        if self.cell.drop_xyz_m is None:
+            self.rig.gripper.open()
+        else:
+            place_at(self.rig, self.cell.drop_xyz_m, self.config.execute_config)
 
     def _retreat(self) -> None:
         """Open, back off straight up by the lift height, then go home in joint space."""

@@ -3,9 +3,10 @@ a fixed RGB-D camera with a D435-like or L515-like sensor model.
 
 ``SimBackend(SimBackendConfig(...))`` implements :class:`grasping.trials.GraspTable`;
 ``reset(seed)`` builds a new scene. Objects are keyed by their scene instance number (1..N).
-After every attempt the gripper lets go, the arm is back at home and the scene settles: the robot
-world is rebuilt from the objects' current poses without the one that was grasped (it is removed,
-as in the paper) and without any that fell off the table (recorded as lost).
+A grasped object is carried to the drop point outside the objects' area and released there (as
+the paper's objects leave the table). After every attempt the arm is back at home and the scene
+settles: the robot world is rebuilt from the objects' current poses without the one that was
+grasped and without any that fell off the table (recorded as lost).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grasping.execute import ExecuteConfig, GraspOutcome, execute_grasp, tcp_goal_world
+from grasping.execute import ExecuteConfig, GraspOutcome, execute_grasp, place_at, tcp_goal_world
 from grasping.trials import AttemptResult
 
 CAMERAS = ("d435", "l515", "ideal")
@@ -43,6 +44,8 @@ class SimBackendConfig:
         view: camera (azimuth_deg, elevation_deg, radius_m) around the table centre; azimuth 0
             puts the camera opposite the arm (the arm base is at x = -0.45 m).
         execute: the grasp execution parameters.
+        drop_xyz: world position (metres) where a grasped object is carried and released, outside
+            the objects' area (``None``: it vanishes at the lift); it is then taken out of the cell.
         settle_s: simulated time the scene settles after each rebuild.
         lost_below_m: an object whose origin drops below this z has left the table.
     """
@@ -61,6 +64,7 @@ class SimBackendConfig:
     # The model's pads stop 1.5 mm apart when closed, so a 1 mm PP rim reads below the default
     # 2 mm "empty" width; the simulated gripper's contacts tell whether something is held.
     execute: ExecuteConfig = field(default_factory=lambda: ExecuteConfig(min_width_m=0.0))
+    drop_xyz: tuple | None = (-0.15, 0.40, 0.30)
     settle_s: float = 0.3
     lost_below_m: float = -0.03
 
@@ -78,6 +82,8 @@ class SimBackendConfig:
         lo, hi = (n, n) if isinstance(n, int) else (n if n is not None else (1, 1))
         if not 1 <= lo <= hi <= 12:
             raise ValueError(f"num_objects must be None, an int or a (lo, hi) range within 1..12, got {n}")
+        if self.drop_xyz is not None and len(self.drop_xyz) != 3:
+            raise ValueError(f"drop_xyz must be None or (x, y, z) metres, got {self.drop_xyz}")
         if len(self.view) != 3:
             raise ValueError(f"view must be (azimuth_deg, elevation_deg, radius_m), got {self.view}")
 
@@ -264,6 +270,9 @@ class SimBackend:
             return AttemptResult(outcome, target)
         self._moved = True
         removed = outcome.object_id if outcome.success else None
+        if removed is not None and self.config.drop_xyz is not None:
+            res = place_at(self.rig, self.config.drop_xyz, self.config.execute)
+            outcome = dataclasses.replace(outcome, details={**outcome.details, "drop": res.message or "released"})
         poses = self.object_poses()
         lost = tuple(k for k, T in poses.items() if k != removed and T[2, 3] < self.config.lost_below_m)
         keep = tuple(dataclasses.replace(o, T_world_obj=poses[o.instance]) for o in self.scene.objects

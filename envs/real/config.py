@@ -7,7 +7,9 @@ A config file (JSON, or YAML when PyYAML is installed) mirrors ``RealConfig``::
      "camera": {"model": "d435", "serial": "123456789012"},
      "tracker": {"url": "http://localhost:7278/PSTapi"},
      "calibration_path": "calib/hand_eye.json",
-     "safety": {"workspace_min_m": [-0.3, -0.7, 0.02], "workspace_max_m": [0.3, -0.2, 0.5]}}
+     "safety": {"workspace_min_m": [-0.3, -0.7, 0.02], "workspace_max_m": [0.3, -0.2, 0.5]},
+     "cell": {"drop_xyz_m": [0.25, -0.3, 0.3], "home_joints_rad": [0, -1.57, 1.57, -1.57, -1.57, 0],
+              "T_world_tracker": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1.2], [0, 0, 0, 1]]}}
 
 ``execute`` is never read from a file: motions are sent only when the caller passes
 ``execute=True`` (the scripts' ``--execute`` flag); everything else is a dry run.
@@ -24,7 +26,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from envs.real.kinematics import UR_DH, check_rigid
+from envs.real.kinematics import UR_DH, check_rigid, ur_flange_pose, vector_to_pose
 
 #: Upper bounds for the configurable caps; a config above them is refused as a likely typo.
 HARD_MAX_TCP_SPEED_MPS = 1.0
@@ -232,6 +234,52 @@ class TrackerConfig:
 
 
 @dataclass(frozen=True)
+class CellPoses:
+    """Where the grasping trials put things in the real cell.
+
+    Attributes:
+        drop_xyz_m: world position (metres, z up, table top z = 0) where a grasped object is
+            carried and released, outside the objects' area (``None``: released at the lift).
+        home_joints_rad: (6,) home joint angles (``None``: the angles when the rig connected).
+        T_world_tracker: 4×4 pose of the optical tracker in the world (``None``: objects are
+            counted, not tracked).
+    """
+
+    drop_xyz_m: tuple[float, float, float] | None = None
+    home_joints_rad: tuple[float, ...] | None = None
+    T_world_tracker: tuple[tuple[float, ...], ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.drop_xyz_m is not None:
+            object.__setattr__(self, "drop_xyz_m", _vector("cell.drop_xyz_m", self.drop_xyz_m, 3))
+        if self.home_joints_rad is not None:
+            object.__setattr__(self, "home_joints_rad", _vector("cell.home_joints_rad", self.home_joints_rad, 6))
+        if self.T_world_tracker is not None:
+            T = check_rigid(np.asarray(self.T_world_tracker, dtype=np.float64), "cell.T_world_tracker")
+            object.__setattr__(self, "T_world_tracker", tuple(tuple(r) for r in T.tolist()))
+
+
+def check_cell_in_workspace(cell: CellPoses, arm: ArmConfig, safety: SafetyLimits, T_world_base) -> None:
+    """Refuse a drop point or home posture whose TCP lies outside the safety workspace box (base
+    frame) or home joints outside the joint limits; the error names the field and the box."""
+    lo, hi = np.asarray(safety.workspace_min_m), np.asarray(safety.workspace_max_m)
+    box = f"{list(safety.workspace_min_m)}..{list(safety.workspace_max_m)} m (arm base frame)"
+    if cell.drop_xyz_m is not None:
+        p = (np.linalg.inv(np.asarray(T_world_base)) @ np.append(cell.drop_xyz_m, 1.0))[:3]
+        if np.any(p < lo) or np.any(p > hi):
+            raise ValueError(f"cell.drop_xyz_m {list(cell.drop_xyz_m)} (world) is at {np.round(p, 4).tolist()} "
+                             f"in the base frame, outside the workspace box {box}")
+    if cell.home_joints_rad is not None:
+        q = np.asarray(cell.home_joints_rad)
+        if np.any(q < np.asarray(safety.joint_min_rad)) or np.any(q > np.asarray(safety.joint_max_rad)):
+            raise ValueError(f"cell.home_joints_rad {list(q)} is outside the joint limits")
+        p = (ur_flange_pose(q, arm.model) @ vector_to_pose(arm.tcp_offset))[:3, 3]
+        if np.any(p < lo) or np.any(p > hi):
+            raise ValueError(f"cell.home_joints_rad put the TCP at {np.round(p, 4).tolist()}, outside the "
+                             f"workspace box {box}")
+
+
+@dataclass(frozen=True)
 class RealConfig:
     """Everything the real backend needs.
 
@@ -241,6 +289,7 @@ class RealConfig:
         calibration_path: the hand-eye calibration file (see ``envs.real.calibration``).
         tracker: the optical tracker, or ``None`` for none.
         T_world_base: 4×4 pose of the arm's base frame in the world frame (z up, table top z = 0).
+        cell: the trials' drop point, home joints and tracker pose (checked against the workspace).
         execute: send motions to the hardware; ``False`` (default) is a dry run that checks, logs
             and records every command and sends none.
     """
@@ -252,6 +301,7 @@ class RealConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     tracker: TrackerConfig | None = None
     T_world_base: tuple[tuple[float, ...], ...] = tuple(tuple(r) for r in np.eye(4).tolist())
+    cell: CellPoses = field(default_factory=CellPoses)
     execute: bool = False
 
     def __post_init__(self) -> None:
@@ -260,6 +310,7 @@ class RealConfig:
         object.__setattr__(self, "calibration_path", Path(self.calibration_path))
         T = check_rigid(np.asarray(self.T_world_base, dtype=np.float64), "T_world_base")
         object.__setattr__(self, "T_world_base", tuple(tuple(r) for r in T.tolist()))
+        check_cell_in_workspace(self.cell, self.arm, self.safety, T)
 
     @property
     def gripper_host(self) -> str:
@@ -277,7 +328,7 @@ class RealConfig:
             raise ValueError("'execute' may not be set in a config file; pass --execute / execute=True")
         _check_keys(data, RealConfig, "config")
         parts = {"arm": ArmConfig, "safety": SafetyLimits, "gripper": GripperConfig,
-                 "camera": CameraConfig, "tracker": TrackerConfig}
+                 "camera": CameraConfig, "tracker": TrackerConfig, "cell": CellPoses}
         kwargs = dict(data)
         for key, cls in parts.items():
             if kwargs.get(key) is not None:

@@ -145,11 +145,12 @@ def cartesian_to_joints(traj: CartesianTrajectory, q_start: np.ndarray, T_flange
     goal = solve_ik(traj.T1 @ T_tcp_flange, qs[0])
     if not goal.reachable:
         return times[:1], np.array(qs), f"goal unreachable: {goal.reason}"
+    dt = max(times[1] - times[0], 1e-12)  # a zero-length move has one zero-length step
     for t in times[1:]:
         sol = solve_ik(traj.sample(t) @ T_tcp_flange, qs[-1])
         if not sol.reachable:
             return times[: len(qs)], np.array(qs), f"unreachable at t={t:.3f}s: {sol.reason}"
-        step = np.max(np.abs(sol.q - qs[-1])) / (times[1] - times[0])
+        step = np.max(np.abs(sol.q - qs[-1])) / dt
         if step > max_joint_speed_rps:
             return times[: len(qs)], np.array(qs), (f"joint speed {step:.2f} rad/s needed at "
                                                     f"t={t:.3f}s (singularity or branch switch)")
