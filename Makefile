@@ -6,7 +6,13 @@ APT    := libllvm19 libegl1 libegl-mesa0 libgl1 libgles2 libosmesa6
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup test test-all demo clean
+# The fast-path tests again with oneDNN and ATen restricted to AVX2 (an AMD EPYC or older Intel):
+# on an AVX-512/AMX machine this exercises the fp32 fallbacks that such CPUs take.
+ISA_TESTS := tests/test_cpu.py tests/test_model.py tests/test_infer.py tests/test_pointnet.py \
+             tests/test_detector.py tests/test_train.py
+RAY_STAMP := $(VENV)/.installed-ray
+
+.PHONY: setup test test-avx2 test-all demo clean
 
 setup: $(STAMP)
 
@@ -26,7 +32,15 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(PY) -m pytest -m "not slow" -q
 
-test-all: $(STAMP)
+test-avx2: $(STAMP)
+	ONEDNN_MAX_CPU_ISA=AVX2 ATEN_CPU_CAPABILITY=avx2 $(PY) -m pytest -m "not slow" -q $(ISA_TESTS)
+
+# the slow tests include the Ray generation test, so the optional Ray extra is installed for them
+$(RAY_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[test,ray]'
+	touch $(RAY_STAMP)
+
+test-all: $(RAY_STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)

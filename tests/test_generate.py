@@ -90,3 +90,23 @@ def test_same_bytes_with_two_workers(micro_dataset, tmp_path):
             ours = {p.relative_to(tmp_path): p.read_bytes() for p in sample_paths(tmp_path, scene_id, pid)}
             ref = {p.relative_to(root): p.read_bytes() for p in sample_paths(root, scene_id, pid)}
             assert ours == ref
+
+
+@pytest.mark.slow
+def test_ray_path_writes_the_same_bytes_as_the_local_pool(micro_dataset, tmp_path):
+    """``--ray``: a local, in-process Ray cluster (bound to 127.0.0.1) generates the same dataset."""
+    ray = pytest.importorskip("ray", reason="Ray is the optional extra: pip install '.[ray]'")
+    root, _ = micro_dataset
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
+             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+    try:
+        stats = generate(tmp_path, MICRO, workers=2, ray_address="auto", progress=False)
+    finally:
+        ray.shutdown()
+    assert stats["samples"] == 2 * 2 * 2  # 2 scenes × 2 viewpoints × 2 cameras, all written by actors
+    for scene_id in (1, 2):
+        for pid in (0, 1):
+            ours = {p.relative_to(tmp_path): p.read_bytes() for p in sample_paths(tmp_path, scene_id, pid)}
+            ref = {p.relative_to(root): p.read_bytes() for p in sample_paths(root, scene_id, pid)}
+            assert ours == ref
+    assert (tmp_path / "metadata.json").read_bytes() == (root / "metadata.json").read_bytes()
