@@ -84,7 +84,7 @@ def main(argv=None) -> None:
     rgb1, depth1 = batch["rgb"][:1], batch["depth"][:1]
     gflop = count_flops(model, rgb1, depth1) / 1e9
     roof = {torch.float32: matmul_gflops(torch.float32)}
-    roof[torch.bfloat16] = matmul_gflops(torch.bfloat16) if cpu_features().bf16_native else float("nan")
+    roof[torch.bfloat16] = matmul_gflops(torch.bfloat16) if cpu_features().bf16_native else None
     rows, reference, ref_pred = {}, None, None
     for name, (predict, dtype) in configurations(model, args.compile).items():
         metrics, pred = metrics_of(predict, batch)  # also warms up (and compiles)
@@ -110,7 +110,7 @@ def main(argv=None) -> None:
         "configs_cpu_ms": {k: round(r["cpu_ms"], 2) for k, r in rows.items()},
         "max_rel_metric_diff": {k: round(r["rel_diff"], 5) for k, r in rows.items()},
         "gflops_per_frame": round(gflop, 3), "matmul_gflops_fp32": round(roof[torch.float32], 1),
-        "matmul_gflops_bf16": round(roof[torch.bfloat16], 1),
+        "matmul_gflops_bf16": roof[torch.bfloat16] and round(roof[torch.bfloat16], 1),
         "achieved_ratio": round(rows[best]["gflops_s"] / rows[best]["roofline"], 3),
         "params": count_parameters(model), "size_mb": round(model_size_mb(model), 3),
         "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, **cpu_features().to_dict(),
@@ -149,9 +149,13 @@ def _loading(root: Path) -> dict:
         return {"from PNG": loading_rates(png), "from cache": loading_rates(cached)}
 
 
+def _gflops(value) -> str:
+    return "not native here" if value is None else f"{value:.0f} GFLOP/s"
+
+
 def print_table(rows: dict, gflop: float, roof: dict, threads: int) -> None:
     print(f"DFNet 320×240 batch 1, {threads} threads, {gflop:.2f} GFLOP/frame; matmul roofline "
-          f"fp32 {roof[torch.float32]:.0f} GFLOP/s, bf16 {roof[torch.bfloat16]:.0f} GFLOP/s; "
+          f"fp32 {roof[torch.float32]:.0f} GFLOP/s, bf16 {_gflops(roof[torch.bfloat16])}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(f"{'config':<15} {'ms/frame':>9} {'min ms':>7} {'CPU ms':>7} {'GFLOP/s':>8} {'of mm':>6} {'RMSE':>7} {'REL':>7} {'MAE':>7} "
           f"{'δ1.05':>6} {'δ1.10':>6} {'δ1.25':>6} {'rel.diff':>8} {'p99|Δ|mm':>8} {'max|Δ|mm':>8}")

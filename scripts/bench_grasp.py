@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 STAGES = ("sampling", "network", "decoding", "collision", "nms")
 
@@ -39,7 +38,8 @@ def main(argv=None) -> None:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--points", type=int, default=20000)
-    p.add_argument("--precision", nargs="+", default=["fp32", "bf16"], choices=("fp32", "bf16"))
+    p.add_argument("--precision", nargs="+", default=None, choices=("fp32", "bf16", "auto"),
+                   help="default: fp32, and bf16 where this CPU has it natively (see transcg.cpu)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--baseline", action="store_true", help="also time the analytic antipodal planner")
     p.add_argument("--omp-spin", action="store_true", help="keep libgomp's default spin-waiting")
@@ -51,7 +51,10 @@ def main(argv=None) -> None:
 
     from grasping.pointcloud import CloudConfig, depth_to_cloud
     from grasping.synthetic import default_camera, demo_scene, render_depth
+    from transcg.cpu import cpu_features, resolve_precision
 
+    if args.precision is None:
+        args.precision = ["fp32"] + (["bf16"] if cpu_features().bf16_native else [])
     torch.set_num_threads(args.threads)
     K, T = default_camera((640, 360))
     depth, _ = render_depth(demo_scene(), K, T, (640, 360))
@@ -68,7 +71,8 @@ def main(argv=None) -> None:
               "device": args.device, "trained": bool(args.weights), "net": "weights" if args.weights else args.net,
               "repeats": args.repeats, "omp_wait_policy": _omp_policy(),
               "by_precision": {k: {"detect_s_median": v["total"], "network_s": v["wall"]["network"]}
-                               for k, v in by_precision.items()}}
+                               for k, v in by_precision.items()},
+              **cpu_features().to_dict(), "detector_path": resolve_precision("auto", args.device)}
     if args.baseline:
         result["baseline_s_median"] = _time_baseline(cloud, args.repeats)
         print(f"{'baseline':<12}{result['baseline_s_median']:>10.4f}")
