@@ -5,8 +5,10 @@
     python scripts/generate_dataset.py --preset small --out data/sim-small --workers 2
     python scripts/generate_dataset.py --preset paper --out /shared/sim-paper --ray auto
 
-Rerun the same command after an interruption to finish the dataset. The last line printed is a
-JSON object with the figures of the run.
+Rerun the same command after an interruption to finish the dataset. Add ``--index-only`` to the
+same command to index the scenes finished so far (scenes 1…K) without generating, so that training
+can start on a dataset that is still being generated. The last line printed is a JSON object with
+the figures of the run.
 """
 
 import argparse
@@ -15,7 +17,7 @@ import logging
 import signal
 import sys
 
-from sim.generate import PRESETS, generate, preset
+from sim.generate import PRESETS, generate, index_complete_scenes, preset
 
 
 def main() -> None:
@@ -28,6 +30,8 @@ def main() -> None:
     p.add_argument("--scenes", type=int, default=None, help="override the preset's scene count")
     p.add_argument("--perspectives", type=int, default=None, help="override the preset's viewpoints per scene")
     p.add_argument("--quality", choices=("default", "preview"), default=None)
+    p.add_argument("--index-only", action="store_true",
+                   help="only write the metadata of the scenes finished so far (1…K), generate nothing")
     args = p.parse_args()
     # a SIGTERM (kill, a job scheduler) unwinds like Ctrl-C, so the worker pool is terminated too;
     # what was written is complete (atomic files) and a rerun resumes
@@ -35,6 +39,12 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     config = preset(args.preset, seed=args.seed, scenes=args.scenes, perspectives=args.perspectives,
                     quality=args.quality)
+    if args.index_only:
+        meta = index_complete_scenes(args.out, config)
+        print(f"indexed scenes 1…{meta['total_scenes']}: {meta['train_samples']} train and "
+              f"{meta['test_samples']} test samples")
+        print(json.dumps({k: meta[k] for k in ("total_scenes", "train_samples", "test_samples")}))
+        return
     stats = generate(args.out, config, workers=args.workers, ray_address=args.ray)
     print(f"wrote {stats['samples']} samples ({stats['samples_total']} valid in the dataset) "
           f"in {stats['wall_s']:.1f} s, {stats['s_per_sample']:.2f} s per sample")

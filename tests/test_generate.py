@@ -110,3 +110,25 @@ def test_ray_path_writes_the_same_bytes_as_the_local_pool(micro_dataset, tmp_pat
             ref = {p.relative_to(root): p.read_bytes() for p in sample_paths(root, scene_id, pid)}
             assert ours == ref
     assert (tmp_path / "metadata.json").read_bytes() == (root / "metadata.json").read_bytes()
+
+
+def test_index_only_makes_the_finished_scenes_readable(micro_dataset, tmp_path):
+    """Scenes 1…K that are finished are indexed; a half-written scene K+1 and later ones are not."""
+    import shutil
+
+    from sim.generate import index_complete_scenes
+    from transcg.dataset import read_metadata
+
+    root, _ = micro_dataset
+    copy = tmp_path / "partial"
+    shutil.copytree(root, copy)
+    for meta in [copy / "metadata.json", *copy.glob("scene*/metadata.json")]:
+        meta.unlink()
+    (copy / "scene2" / "1" / "rgb2.png").unlink()  # scene 2 not finished
+    meta = index_complete_scenes(copy, MICRO)
+    assert meta["total_scenes"] == 1 and read_metadata(copy)["total_scenes"] == 1
+    assert meta["train_samples"] + meta["test_samples"] == 2 * 2  # scene 1: 2 viewpoints × 2 cameras
+    with pytest.raises(ManifestMismatchError):
+        index_complete_scenes(copy, GeneratorConfig(**{**MICRO.__dict__, "seed": 6}))
+    with pytest.raises(FileNotFoundError, match="generation.json"):
+        index_complete_scenes(tmp_path / "empty", MICRO)

@@ -158,6 +158,33 @@ def generate(root, config: GeneratorConfig, workers: int = 2, ray_address: str |
             "stages": {k: round(v, 3) for k, v in sorted(stages.items())}}
 
 
+def index_complete_scenes(root, config: GeneratorConfig, verify: VerifyConfig = VerifyConfig()) -> dict:
+    """Write the dataset metadata for the scenes finished so far, so that a dataset still being
+    generated can already be read (for example to start training); returns the root metadata.
+
+    Only the unbroken run of finished scenes 1…K is indexed (the layout numbers scenes without
+    gaps). Finishing the generation later rewrites the metadata for every scene.
+
+    Raises:
+        ManifestMismatchError: ``root`` was generated with another configuration.
+        FileNotFoundError: not even scene 1 is finished.
+    """
+    root = Path(root)
+    if not (root / MANIFEST).exists():
+        raise FileNotFoundError(f"{root} holds no generated dataset ({MANIFEST} missing)")
+    check_manifest(root, config)
+    finished = []
+    for plan in plan_scenes(config):
+        done = scene_json_path(root, plan.scene_id).exists() and all(
+            sample_complete(root, plan.scene_id, p, c) for p in range(config.perspectives) for c in CAMERAS)
+        if not done:
+            break
+        finished.append(plan)
+    if not finished:
+        raise FileNotFoundError(f"{root}: scene 1 is not finished yet; nothing to index")
+    return write_metadata(root, config, finished, verify)
+
+
 def write_metadata(root: Path, config: GeneratorConfig, scenes, verify: VerifyConfig) -> dict:
     """Scene metadata (valid perspectives after verification), models/ and the root metadata."""
     from sim.objects.io import export_library
