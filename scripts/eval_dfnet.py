@@ -4,6 +4,8 @@
     python scripts/eval_dfnet.py --data-root data/sim-s48                     # shipped weights
     python scripts/eval_dfnet.py --data-root D --weights runs/dfnet/best.safetensors --error-maps out/maps
     python scripts/eval_dfnet.py --data-root D --methods dfnet --split val
+    python scripts/eval_dfnet.py --data-root data/sim --official-checkpoint checkpoint.tar   # official DFNet
+    python scripts/eval_dfnet.py --data-root <real TransCG> --weights runs/dfnet/best.safetensors  # sim → real
 
 One table per camera (D435-like, L515-like) and one for both together. Metrics (RMSE, REL, MAE in
 metres; δ in %) on the transparent mask ∩ valid ground truth, per image then averaged, as the
@@ -11,6 +13,11 @@ official metrics compute them; median ms per image at batch 1 (DFNet: the infere
 ``--precision``); peak memory (process RSS on CPU, allocated memory on CUDA) and model size for
 DFNet. The inpainting row is the grasp pipeline's own baseline (``envs.pipeline.inpaint_depth``).
 ``--markdown`` also prints the tables in Markdown. The last line is a JSON object with every figure.
+
+Each set of weights is fed in its own input convention (``transcg.convention``, recorded in the
+weights' JSON): ours in metres, weights converted from the official checkpoint
+(``scripts/convert_official_dfnet.py``) or read directly with ``--official-checkpoint`` with the
+official inference's preprocessing; their row is labelled "DFNet (official)".
 """
 
 import argparse
@@ -20,12 +27,14 @@ from pathlib import Path
 import torch
 
 from envs.pipeline import inpaint_depth
+from transcg.convention import InputConvention, read_convention
 from transcg.cpu import cpu_features, resolve_precision
 from transcg.evaluate import (TABLE_HEADER, EvalConfig, dfnet_predictor, error_map_writer, evaluate_predictor,
                               model_size_mb, peak_rss_mb, table_row)
 from transcg.infer import default_weights_path
 from transcg.metrics import METRIC_NAMES
 from transcg.model import count_parameters, load_dfnet
+from transcg.official import load_official_dfnet
 
 METHODS = ("raw", "inpaint", "dfnet")
 NAMES = {"raw": "raw sensor", "inpaint": "inpainting", "dfnet": "DFNet"}
@@ -42,7 +51,10 @@ def _inpaint(rgb, depth):
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data-root", required=True)
-    p.add_argument("--weights", type=Path, default=None, help="DFNet .safetensors (default: the shipped weights)")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--weights", type=Path, default=None, help="DFNet .safetensors (default: the shipped weights)")
+    source.add_argument("--official-checkpoint", type=Path, default=None,
+                        help="an official TransCG DFNet checkpoint (read with weights_only=True, official preprocessing)")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--val-fraction", type=float, default=0.1, help="with --split val: as in training")
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
@@ -63,36 +75,47 @@ def main(argv=None) -> None:
                         tuple(args.scene_types) if args.scene_types else None, tuple(args.image_size),
                         max_samples=args.max_samples, precision=args.precision, device=args.device,
                         val_fraction=args.val_fraction)
+    weights = args.official_checkpoint or args.weights or default_weights_path()
+    model, convention = _load(args) if "dfnet" in args.methods else (None, None)
+    names = dict(NAMES, dfnet="DFNet (official)" if convention and convention.official else "DFNet")
     results = {}
     for method in args.methods:
-        results[method] = _evaluate(method, args, config)
+        results[method] = _evaluate(method, args, config, model, convention)
     precision = resolve_precision(args.precision, args.device)
     groups = list(next(iter(results.values())))
+    width = max(12, *(len(names[m]) for m in args.methods))
     for group in groups:
         print(f"\n{group} ({args.split} split, {results[args.methods[0]][group]['num_images']} images)")
-        print(TABLE_HEADER)
+        print(f"{'method':<{width}}" + TABLE_HEADER[12:])  # the header's first 12 characters: the method column
         for method in args.methods:
-            print(table_row(NAMES[method], results[method][group]))
+            print(table_row(names[method].ljust(width), results[method][group]))
     print(f"(DFNet at {precision} on {args.device}; memory = process RSS; CPU {cpu_features().capability})")
     if args.markdown:
-        print(markdown(results, args.methods, groups))
+        print(markdown(results, args.methods, groups, names))
     print(json.dumps({"split": args.split, "data_root": str(args.data_root), "precision": precision,
-                      "weights": str(args.weights or default_weights_path()), "results": results}))
+                      "weights": str(weights), "input_convention": convention.kind if convention else None,
+                      "results": results}))
 
 
-def _evaluate(method: str, args, config: EvalConfig) -> dict:
+def _load(args):
+    """The DFNet to evaluate and its input convention (from the weights' JSON, or official)."""
+    if args.official_checkpoint is not None:
+        return load_official_dfnet(args.official_checkpoint)[0], InputConvention(kind="official")
+    weights = args.weights or default_weights_path()
+    return load_dfnet(weights), read_convention(weights)
+
+
+def _evaluate(method: str, args, config: EvalConfig, model, convention: InputConvention) -> dict:
     if method != "dfnet":
         return evaluate_predictor(_raw if method == "raw" else _inpaint, config)
-    weights = args.weights or default_weights_path()
-    model = load_dfnet(weights)
     hook = error_map_writer(args.error_maps, args.num) if args.error_maps else None
-    groups = evaluate_predictor(dfnet_predictor(model, config.precision, config.device), config, hook)
+    groups = evaluate_predictor(dfnet_predictor(model, config.precision, config.device, convention), config, hook)
     for result in groups.values():
         result.update(peak_mb=peak_rss_mb(), size_mb=model_size_mb(model), params=count_parameters(model))
     return groups
 
 
-def markdown(results: dict, methods: list[str], groups: list[str]) -> str:
+def markdown(results: dict, methods: list[str], groups: list[str], names: dict = NAMES) -> str:
     """The tables as Markdown (one row per camera group and method)."""
     lines = ["| camera | method | RMSE (m) | REL | MAE (m) | δ1.05 (%) | δ1.10 (%) | δ1.25 (%) | ms/frame | size MB |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -101,7 +124,7 @@ def markdown(results: dict, methods: list[str], groups: list[str]) -> str:
             r = results[method][group]
             vals = " | ".join(f"{r[m]:.3f}" if i < 3 else f"{r[m]:.2f}" for i, m in enumerate(METRIC_NAMES))
             size = f"{r['size_mb']:.2f}" if r.get("size_mb") else "-"
-            lines.append(f"| {group} | {NAMES[method]} | {vals} | {r['ms_per_image']:.1f} | {size} |")
+            lines.append(f"| {group} | {names[method]} | {vals} | {r['ms_per_image']:.1f} | {size} |")
     return "\n".join(lines)
 
 

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import torch
 
+from transcg.convention import InputConvention, official_denormalise, official_normalise
 from transcg.fast import build_inference_model
 from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES, MetricAccumulator
@@ -109,13 +110,24 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
     return results
 
 
-def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu"):
-    """``predict`` for :func:`evaluate_predictor` from a DFNet (inference path at ``precision``)."""
+def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convention: InputConvention | None = None):
+    """``predict`` for :func:`evaluate_predictor` from a DFNet (inference path at ``precision``).
+
+    ``convention`` (:mod:`transcg.convention`; None = ours) is the weights' input convention: for
+    ``"official"`` weights every image's depth (already at the working size and range-filtered by
+    the dataset) gets the official normalisation and the output is mapped back to metres.
+    """
     device = torch.device(device)
     net = build_inference_model(model, precision, device)
+    official = convention is not None and convention.official
 
     def predict(rgb, depth):
+        if official:
+            normed = [official_normalise(d.cpu().numpy(), convention) for d in depth]
+            depth = torch.from_numpy(np.stack([n[0] for n in normed]))
         pred = net(rgb.to(device), depth.to(device))
+        if official:
+            pred = torch.stack([official_denormalise(p.float(), lo, hi, convention) for p, (_, lo, hi) in zip(pred, normed)])
         if device.type == "cuda":
             torch.cuda.synchronize(device)
         return pred

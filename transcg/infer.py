@@ -5,17 +5,26 @@ runs there, and the refined depth is resized back to the input size. Input depth
 training depth range ([0.3, 1.5] m by default) is treated as missing, exactly like the dataset's
 preprocessing; NaN and ±inf are treated as missing too. The output never contains NaN: pixels are
 float32 metres ≥ 0.
+
+The weights' input convention (:mod:`transcg.convention`, from the config JSON beside them) picks
+the preprocessing: ours (raw metres, output resized back bilinearly) or, for weights converted from
+the official checkpoint, the official inference's (mean ± c·std filter, nearest-neighbour hole
+filling, per-image min–max normalisation, output mapped back to metres and resized back with
+nearest neighbour, as ``inference.py`` of the official code does).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from importlib import resources
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
 from transcg.cpu import resolve_precision
 from transcg.fast import build_inference_model
 from transcg.model import DFNet, load_dfnet
@@ -60,18 +69,22 @@ class DepthCompleter:
             or ``"bf16"``.
         image_size: working size (width, height); sides are padded to multiples of 16 if needed.
         depth_range: (min, max) metres of valid input depth; other values are treated as missing.
+            None: the weights' input convention's range ((0.3, 1.5) for ours and the official).
+        convention: the input convention; None: the one in the weights' config JSON (ours for
+            ``model=``, the packaged weights, or a JSON without one).
         batch_size: images per network call when :meth:`complete` gets a batch.
         compile: wrap the network in ``torch.compile`` (slow first call).
     """
 
     def __init__(self, weights=None, *, model: DFNet | None = None, device: str | None = None,
                  precision: str = "auto", image_size: tuple[int, int] = WORKING_SIZE,
-                 depth_range: tuple[float, float] = (0.3, 1.5), batch_size: int = 8, compile: bool = False):
+                 depth_range: tuple[float, float] | None = None, batch_size: int = 8, compile: bool = False,
+                 convention: InputConvention | None = None):
         if weights is not None and model is not None:
             raise ValueError("pass either weights or model, not both")
         if not (len(image_size) == 2 and min(image_size) > 0):
             raise ValueError(f"image_size must be (width, height) > 0, got {image_size}")
-        if not 0 <= depth_range[0] < depth_range[1]:
+        if depth_range is not None and not 0 <= depth_range[0] < depth_range[1]:
             raise ValueError(f"depth_range must be (min, max) with 0 <= min < max, got {depth_range}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -81,7 +94,9 @@ class DepthCompleter:
         self.precision = resolve_precision(precision, self.device)
         self.net = build_inference_model(model, self.precision, self.device, compile=compile)
         self.image_size = tuple(int(s) for s in image_size)
-        self.depth_range = (float(depth_range[0]), float(depth_range[1]))
+        source = weights if weights is not None else (default_weights_path() if model is None else None)
+        self.convention = _resolve_convention(convention, source, depth_range)
+        self.depth_range = (self.convention.depth_min, self.convention.depth_max)
         self.batch_size = int(batch_size)
 
     def complete(self, rgb, depth) -> np.ndarray:
@@ -105,6 +120,8 @@ class DepthCompleter:
         return out[0] if single else out
 
     def _run(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        if self.convention.official:
+            return self._run_official(rgb, depth)
         height, width = depth.shape[1:]
         w, h = self.image_size
         rgb_t = torch.from_numpy(rgb).to(self.device).permute(0, 3, 1, 2)
@@ -122,6 +139,33 @@ class DepthCompleter:
                 pred = F.interpolate(pred[:, None], size=(height, width), mode="bilinear", align_corners=False)[:, 0]
             pred = torch.nan_to_num(pred, nan=0.0, posinf=0.0, neginf=0.0).clamp_min(0.0)
         return pred.cpu().numpy().astype(np.float32, copy=False)
+
+    def _run_official(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """The official inference on a batch: per-image normalisation, one network call, back to metres."""
+        height, width = depth.shape[1:]
+        size = self.image_size
+        rgb_s = np.stack([cv2.resize(img, size, interpolation=cv2.INTER_NEAREST) for img in rgb])
+        normed = [official_normalise(cv2.resize(d, size, interpolation=cv2.INTER_NEAREST), self.convention)
+                  for d in depth]
+        rgb_t = torch.from_numpy(rgb_s).to(self.device).permute(0, 3, 1, 2)
+        rgb_t = rgb_t.float() / 255.0 if rgb_t.dtype == torch.uint8 else rgb_t.float()
+        depth_t = torch.from_numpy(np.stack([n[0] for n in normed])).to(self.device)
+        with torch.inference_mode():
+            out = self.net(rgb_t.clamp(0.0, 1.0), depth_t).float().cpu().numpy()
+        pred = np.empty(depth.shape, dtype=np.float32)
+        for i, (_, lo, hi) in enumerate(normed):
+            metres = official_denormalise(out[i], lo, hi, self.convention).astype(np.float32)
+            pred[i] = cv2.resize(metres, (width, height), interpolation=cv2.INTER_NEAREST)
+        return np.nan_to_num(pred, nan=0.0, posinf=0.0, neginf=0.0).clip(min=0.0)
+
+
+def _resolve_convention(convention, weights_path, depth_range) -> InputConvention:
+    """The explicit convention, else the weights' (ours for an in-memory model), ``depth_range`` applied."""
+    if convention is None:
+        convention = read_convention(weights_path) if weights_path is not None else InputConvention()
+    if depth_range is not None:
+        convention = dataclasses.replace(convention, depth_min=float(depth_range[0]), depth_max=float(depth_range[1]))
+    return convention
 
 
 def _to_numpy(x, name: str) -> np.ndarray:

@@ -27,6 +27,8 @@ from transcg.io import atomic_path, atomic_write_text
 
 #: The spatial stride of the deepest feature map; the network's input sides must divide by it.
 DFNET_STRIDE = 16
+#: Initialisations :class:`DFNet` offers (``init=``).
+INITS = ("default", "official")
 
 
 def conv_bn_relu(in_ch: int, out_ch: int, kernel: int = 3, stride: int = 1) -> nn.Sequential:
@@ -96,6 +98,9 @@ class DFNet(nn.Module):
         hidden: feature channels between blocks (64).
         num_layers: layers per dense block, L (5).
         growth: dense-block growth rate, k (12).
+        init: ``"default"`` (PyTorch's initialisation) or ``"official"`` (the official code's: every
+            dense-block convolution xavier-normal with zero bias, the rest PyTorch's; see
+            :func:`official_init`). Only matters when training from scratch.
 
     ``forward(rgb, depth)``:
         rgb: (B, 3, H, W) float in [0, 1].
@@ -103,8 +108,10 @@ class DFNet(nn.Module):
         returns: (B, H, W) refined depth in metres (same dtype as the input features).
     """
 
-    def __init__(self, hidden: int = 64, num_layers: int = 5, growth: int = 12):
+    def __init__(self, hidden: int = 64, num_layers: int = 5, growth: int = 12, init: str = "default"):
         super().__init__()
+        if init not in INITS:
+            raise ValueError(f"DFNet init must be one of {INITS}, got {init!r}")
         self.config = {"hidden": hidden, "num_layers": num_layers, "growth": growth}
         args = (hidden, num_layers, growth)
         self.stem = conv_bn_relu(4, hidden, stride=2)
@@ -113,6 +120,8 @@ class DFNet(nn.Module):
         self.bottleneck = CDC(hidden, *args)
         self.up = nn.ModuleList([CDCU(hidden, *args)] + [CDCU(2 * hidden, *args) for _ in range(3)])
         self.head = nn.Sequential(conv_bn_relu(hidden, hidden), nn.Conv2d(hidden, 1, kernel_size=1))
+        if init == "official":
+            official_init(self)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         if depth.dim() == 3:
@@ -148,6 +157,17 @@ class DFNet(nn.Module):
         for level in range(1, 4):
             h = self.up[level](torch.cat([h, skips[3 - level]], dim=1), pyramid[4 - level])
         return self.head(h)
+
+
+def official_init(model: nn.Module) -> None:
+    """Re-initialise ``model`` in place as the official code does: the 1×1 and 3×3 convolutions
+    of every :class:`DenseBlock` xavier-normal (gain 1) with zero bias (official ``dense.py`` with
+    ``weight_init.xavier_init``); every other layer keeps PyTorch's default initialisation."""
+    for block in model.modules():
+        if isinstance(block, DenseBlock):
+            for conv in (m for m in block.modules() if isinstance(m, nn.Conv2d)):
+                nn.init.xavier_normal_(conv.weight, gain=1.0)
+                nn.init.zeros_(conv.bias)
 
 
 def _channels_last_strides(depth: torch.Tensor) -> torch.Tensor:

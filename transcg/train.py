@@ -39,7 +39,7 @@ from transcg.cpu import resolve_precision
 from transcg.loss import DFNetLoss, LossConfig
 from transcg.metrics import MetricAccumulator
 from transcg.io import atomic_write_text
-from transcg.model import DFNet, save_weights
+from transcg.model import INITS, DFNet, save_weights
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,8 @@ class TrainConfig:
     resume: bool = True
     progress: bool = True
     model: dict = field(default_factory=lambda: {"hidden": 64, "num_layers": 5, "growth": 12})
+    #: DFNet initialisation from scratch: "default" (PyTorch's) or "official" (xavier-normal dense blocks).
+    init: str = "default"
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "eval_every"):
@@ -90,6 +92,8 @@ class TrainConfig:
             raise ValueError("TrainConfig.max_steps_per_epoch must be >= 1 or None")
         if self.eval_split not in (None, "val", "test"):
             raise ValueError(f"TrainConfig.eval_split must be 'val', 'test' or None, got {self.eval_split!r}")
+        if self.init not in INITS:
+            raise ValueError(f"TrainConfig.init must be one of {INITS}, got {self.init!r}")
         if self.eval_split == "val" and self.val_fraction <= 0:
             raise ValueError("TrainConfig.eval_split='val' needs val_fraction > 0")
 
@@ -262,7 +266,7 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     torch.manual_seed(config.seed)
     train_set, eval_set = _datasets(config)
     runner = StepRunner(config, device)
-    model = runner.prepare(DFNet(**config.model).to(device))
+    model = runner.prepare(DFNet(**config.model, init=config.init).to(device))
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(config.milestones), config.gamma)
     start_epoch, best = 0, math.inf
