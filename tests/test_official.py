@@ -76,7 +76,8 @@ def _rgbd(h: int, w: int, seed: int = 0):
 
 def _official_inference(model: DFNet, rgb, depth, image_size, depth_min=0.3, depth_max=1.5, depth_norm=1.0,
                         depth_coefficient=10.0):
-    """The official ``Inferencer.inference`` steps, written out one by one."""
+    """The official ``Inferencer.inference`` steps, written out one by one (BatchNorm in eval mode,
+    see transcg.convention: the official Inferencer's train-mode BatchNorm is not copied)."""
     h, w = depth.shape
     rgb = cv2.resize(rgb, image_size, interpolation=cv2.INTER_NEAREST)
     depth = cv2.resize(depth, image_size, interpolation=cv2.INTER_NEAREST)

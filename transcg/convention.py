@@ -16,6 +16,10 @@ working size (320×240, images resized with nearest neighbour):
 4. divided by ``depth_norm``, then min–max normalised with a margin of half the image's std:
    ``lo = min − std/2 − 1e-6``, ``hi = max + std/2 + 1e-6``, ``d' = (d − lo) / (hi − lo)``;
 5. the network's output is mapped back with ``out·(hi − lo) + lo`` and multiplied by ``depth_norm``.
+
+Not copied: the official ``Inferencer`` never calls ``model.eval()``, so its BatchNorm layers use
+the statistics of the one image being completed; we run them in eval mode (running statistics),
+as the official ``test.py`` does.
 """
 
 from __future__ import annotations
