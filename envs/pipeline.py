@@ -72,6 +72,12 @@ class PipelineConfig:
         top_down_variants: also offer each grasp turned about its closing axis so that it
             approaches as steeply downwards as that axis allows (same contacts, new approach),
             collision-checked against the cloud like the planner's own grasps.
+        width_penalty_per_m: the ranking score is the grasp score minus this times the opening:
+            among equally scored grasps the narrower wins. A rim or a neck is clamped from both
+            sides; a glass body grasped across its whole width meets the pads in two lines on
+            thin curved walls and slips out during the hold (measured on the flute and the milk
+            bottle in cluttered scenes). 2 per metre: an 8 cm opening costs 0.16, less than one
+            friction class (0.2).
         body_clearance: keep only grasps whose gripper body and wrist clear the cloud and the
             table (``grasping.clearance``: what hits tall bottles and flutes).
         max_candidates: at most this many ranked grasps are tested for reachability.
@@ -90,6 +96,7 @@ class PipelineConfig:
     min_tip_z_m: float = 0.01
     tip_advance_m: float = 0.014
     top_down_variants: bool = True
+    width_penalty_per_m: float = 2.0
     body_clearance: bool = True
     max_candidates: int = 50
     min_score: float = 0.0
@@ -230,7 +237,7 @@ def body_clear(grasps: GraspGroup, T_world_cam: np.ndarray, cloud_cam: np.ndarra
 def select_grasp(grasps: GraspGroup, T_world_cam: np.ndarray, config: PipelineConfig,
                  reachable: Callable[[np.ndarray], bool] | None = None,
                  cloud_cam: np.ndarray | None = None) -> np.ndarray | None:
-    """The first (best) grasp row that points downwards enough, fits the gripper, keeps its body
+    """The best-ranked grasp row that points downwards enough, fits the gripper, keeps its body
     clear of the cloud and the table (when ``cloud_cam`` is given) and, if tested, is reachable.
 
     Args:
@@ -247,10 +254,12 @@ def select_grasp(grasps: GraspGroup, T_world_cam: np.ndarray, config: PipelineCo
         (grasps.rotations[:, :, 2] @ T[:3, :3].T)[:, 2])
     ok = ((approach_world[:, 2] <= config.max_approach_z) & (grasps.scores >= config.min_score)
           & (grasps.widths <= config.max_width_m) & (tip_z >= config.min_tip_z_m))
-    idx = np.nonzero(ok)[0][: config.max_candidates]
+    rank = grasps.scores - config.width_penalty_per_m * grasps.widths
+    idx = np.nonzero(ok)[0]
+    idx = idx[np.argsort(-rank[idx], kind="stable")]
     if cloud_cam is not None and config.body_clearance and len(idx):
         idx = idx[body_clear(grasps[idx], T, cloud_cam)]
-    for i in idx:
+    for i in idx[: config.max_candidates]:
         row = grasps.array[i].copy()
         if reachable is None or reachable(row):
             return row

@@ -11,6 +11,12 @@ Examples::
     python scripts/grasp_trials.py --experiments 1 --objects 3 --depth raw,inpaint,gt --json out.json
     python scripts/grasp_trials.py --backend real --real-config real.json           # dry run
     python scripts/grasp_trials.py --backend real --real-config real.json --execute # moves the arm
+    python scripts/grasp_trials.py --paper            # Table V in simulation -> docs/table_v_sim.*
+
+``--paper`` runs the paper's protocol (5 experiments of 7-8 novel objects, D435-like camera at the
+default render quality) for raw, inpaint, dfnet and gt depth on identical scenes on --physics, the
+gt (oracle) row on pybullet too, and writes docs/table_v_sim.md (markdown table), .png (bar chart
+with 95 % intervals) and .json. DFNet is skipped, with the reason, until its weights exist.
 """
 
 from __future__ import annotations
@@ -77,6 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", help="write one row per attempt to this CSV file")
     p.add_argument("--strip", help="write an image strip (RGB + grasp | raw depth | planner depth) per attempt here")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--paper", action="store_true", help="Table V in simulation: the paper's protocol for "
+                   "raw, inpaint, dfnet and gt on identical scenes (and gt on pybullet); writes --out-dir")
+    p.add_argument("--out-dir", default=str(Path(__file__).resolve().parents[1] / "docs"),
+                   help="where --paper writes table_v_sim.md/.png/.json (default docs/)")
     return p
 
 
@@ -99,6 +109,8 @@ def main(argv=None) -> dict:
     from grasping.trials import format_table_v, results_dict, write_csv, write_json
 
     args = build_parser().parse_args(argv)
+    if args.paper:
+        return paper_main(args)
     try:
         opts = options_from_args(args)
         start = time.perf_counter()
@@ -117,6 +129,41 @@ def main(argv=None) -> dict:
     summary = {label: r["total"] for label, r in results["runs"].items()}
     print(json.dumps({"wall_time_s": config["wall_time_s"], "totals": summary}))
     return results
+
+
+def paper_main(args) -> dict:
+    """``--paper``: every depth source with the paper's protocol; writes the table and chart."""
+    from envs.paper_table import bar_chart_png, markdown_table, paper_options, run_paper, runs_of
+    from grasping.trials import format_table_v, write_json
+
+    if args.backend != "sim":
+        raise SystemExit("error: --paper runs in simulation (--backend sim)")
+    opts = paper_options(seed=args.seed, physics=args.physics, image_size=args.image_size,
+                         dfnet_weights=args.dfnet_weights, detector=args.detector,
+                         detector_weights=args.detector_weights)
+    start = time.perf_counter()
+    rows = run_paper(opts, progress=not args.no_progress)
+    wall = round(time.perf_counter() - start, 1)
+    for r in rows:
+        if r.skipped:
+            print(f"\n{r.depth}/{r.engine}: skipped: {r.skipped}")
+        else:
+            print(format_table_v(r.experiments, title=f"\nTable V ({r.depth}, sim/{r.engine}/{r.camera}, "
+                                                       f"{r.wall_s / 60:.1f} min)"))
+    out = Path(args.out_dir)
+    table = markdown_table(rows)
+    command = "python scripts/grasp_trials.py --paper" + (f" --seed {args.seed}" if args.seed else "")
+    (out / "table_v_sim.md").parent.mkdir(parents=True, exist_ok=True)
+    from transcg.io import atomic_write_text
+
+    atomic_write_text(out / "table_v_sim.md", f"{table}\n\nMade by `{command}` in {wall / 60:.1f} min.\n")
+    bar_chart_png(rows, out / "table_v_sim.png")
+    config = {**opts.to_dict(), "wall_time_s": wall, "skipped": {f"{r.depth}/{r.engine}": r.skipped for r in rows if r.skipped}}
+    write_json(out / "table_v_sim.json", runs_of(rows), config)
+    print(f"\n{table}\n\nwrote {out}/table_v_sim.md, .png, .json in {wall / 60:.1f} min")
+    summary = {f"{r.depth}/{r.engine}": (r.totals or {"skipped": r.skipped}) for r in rows}
+    print(json.dumps({"wall_time_s": wall, "totals": summary}))
+    return {"rows": rows, "wall_time_s": wall}
 
 
 if __name__ == "__main__":

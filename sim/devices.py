@@ -154,6 +154,9 @@ class SimArm:
             if i >= n_move and np.max(np.abs(w.arm_q() - q_goal)) < self._tol:
                 return self._result(True, monitor, first, "")
         err = float(np.max(np.abs(w.arm_q() - q_goal)))
+        if first is None and monitor.touched:  # held back by a contact below the stop limit
+            pair = max(monitor.touched, key=monitor.touched.get)
+            first = (f"{pair[0]} <-> {pair[1]}", "blocked")
         return self._result(False, monitor, first, f"target not reached: error {err:.4f} rad")
 
     @staticmethod

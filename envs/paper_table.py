@@ -1,0 +1,152 @@
+"""Table V on the simulated robot: the paper's protocol for every depth source on identical scenes.
+
+``run_paper(TrialsOptions(...))`` runs the protocol (5 experiments of 7–8 novel objects; grasp
+until the table is clear or one object has failed 3 times) for raw, inpainted, DFNet-completed
+and ground-truth depth on the same experiment seeds, on ``opts.physics``, and the ground-truth
+(oracle) row on pybullet too. A depth source whose weights are missing is skipped with the reason.
+The oracle row uses the ``ideal`` camera: it reads only the rendered ground-truth depth, which is
+the same whatever the sensor model, so the stereo/ToF simulation would be wasted time.
+
+:func:`markdown_table` and :func:`bar_chart_png` turn the rows into the README table and a bar
+chart (success and completion rates with their Wilson 95 % intervals). The chart is drawn with
+OpenCV (already a dependency), so no plotting package is needed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from envs.run_trials import TrialsOptions, run_trials
+from grasping.trials import ExperimentRecord, total
+
+PAPER_DEPTHS = ("raw", "inpaint", "dfnet", "gt")
+ORACLE_ENGINES = ("mujoco", "pybullet")
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """One depth source on one engine.
+
+    Attributes:
+        engine, depth, camera: what ran.
+        experiments: the protocol's records (empty when skipped).
+        wall_s: wall time of the run, seconds.
+        skipped: why the row did not run (e.g. missing DFNet weights), else ``""``.
+    """
+
+    engine: str
+    depth: str
+    camera: str
+    experiments: tuple = ()
+    wall_s: float = 0.0
+    skipped: str = ""
+
+    @property
+    def totals(self) -> dict | None:
+        return total(self.experiments) if self.experiments else None
+
+
+def paper_options(**overrides) -> TrialsOptions:
+    """The paper's protocol as trials options: 5 experiments of 7–8 test (novel) objects, the
+    D435-like camera at the default render quality; ``overrides`` are other TrialsOptions fields."""
+    base = dict(experiments=5, objects=(7, 8), split="test", camera="d435", quality="default")
+    return TrialsOptions(**{**base, **overrides})
+
+
+def _one(opts: TrialsOptions, engine: str, depth: str, progress: bool) -> PaperRow:
+    from envs.pipeline import MissingWeightsError
+
+    camera = "ideal" if depth == "gt" else opts.camera
+    run = dataclasses.replace(opts, depths=(depth,), physics=engine, camera=camera)
+    start = time.perf_counter()
+    try:
+        records = run_trials(run, progress=progress)[depth]
+    except MissingWeightsError as err:
+        return PaperRow(engine, depth, camera, skipped=str(err))
+    return PaperRow(engine, depth, camera, tuple(records), round(time.perf_counter() - start, 1))
+
+
+def run_paper(opts: TrialsOptions, depths=PAPER_DEPTHS, oracle_engines=ORACLE_ENGINES,
+              progress: bool = True) -> list[PaperRow]:
+    """Every depth source on ``opts.physics`` and the oracle on each of ``oracle_engines``, all on
+    the experiment seeds of ``opts.seed`` (identical scenes)."""
+    rows = [_one(opts, opts.physics, d, progress) for d in depths]
+    if "gt" in depths:
+        rows += [_one(opts, e, "gt", progress) for e in oracle_engines if e != opts.physics]
+    return rows
+
+
+def _pct(x) -> str:
+    return "–" if x is None else f"{100 * x:.1f} %"
+
+
+def _ci(interval) -> str:
+    return "" if interval is None else f" [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
+
+
+def markdown_table(rows: list[PaperRow], paper_note: bool = True) -> str:
+    """Table V as markdown: one line per row, both success rates, completion, intervals, time."""
+    head = ("| depth | engine | camera | objects | attempts | paper success (objects / attempts) "
+            "| success (successes / attempts) [95 % CI] | completion (grasped / objects) [95 % CI] | wall time |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        if r.skipped:
+            lines.append(f"| {r.depth} | {r.engine} | {r.camera} | – | – | skipped: {r.skipped.split('. ')[0]} | | | |")
+            continue
+        c = r.totals
+        lines.append(f"| {r.depth} | {r.engine} | {r.camera} | {c['num_objects']} | {c['num_attempts']} | "
+                     f"{_pct(c['paper_success_rate'])} | {_pct(c['success_rate'])}{_ci(c['success_ci95'])} | "
+                     f"{_pct(c['completion_rate'])}{_ci(c['completion_ci95'])} | {r.wall_s / 60:.1f} min |")
+    if paper_note:
+        lines.append("| *paper, DFNet (real UR5)* | – | D435 | 37 | 46 | 80.4 % | 80.4 % [67, 89] | 100.0 % [91, 100] | – |")
+    return "\n".join(lines)
+
+
+def bar_chart_png(rows: list[PaperRow], path, title: str = "Table V, simulated") -> Path:
+    """Grouped bars (success, completion) per row with Wilson 95 % whiskers, written as a PNG."""
+    import cv2
+
+    done = [r for r in rows if not r.skipped]
+    w, h, left, bottom, top = 160 + 150 * max(1, len(done)), 420, 70, 80, 50
+    img = np.full((h, w, 3), 255, np.uint8)
+    y_of = lambda v: int(round(h - bottom - v * (h - bottom - top)))  # noqa: E731
+    for v in np.linspace(0, 1, 6):
+        cv2.line(img, (left, y_of(v)), (w - 20, y_of(v)), (225, 225, 225), 1)
+        cv2.putText(img, f"{int(100 * v)}%", (left - 50, y_of(v) + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    colours = ((180, 119, 31), (14, 127, 255))  # BGR: blue = success, orange = completion
+    for i, r in enumerate(done):
+        c, x0 = r.totals, left + 30 + 150 * i
+        for j, (rate, ci) in enumerate(((c["success_rate"], c["success_ci95"]),
+                                        (c["completion_rate"], c["completion_ci95"]))):
+            x = x0 + 55 * j
+            cv2.rectangle(img, (x, y_of(rate or 0.0)), (x + 45, y_of(0.0)), colours[j], -1)
+            if ci is not None:
+                cx = x + 22
+                cv2.line(img, (cx, y_of(ci[0])), (cx, y_of(ci[1])), (0, 0, 0), 2)
+                for v in ci:
+                    cv2.line(img, (cx - 8, y_of(v)), (cx + 8, y_of(v)), (0, 0, 0), 2)
+        cv2.putText(img, r.depth, (x0, h - bottom + 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
+        cv2.putText(img, r.engine, (x0, h - bottom + 42), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (80, 80, 80), 1)
+    cv2.putText(img, title, (left, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (0, 0, 0), 1)
+    for j, name in enumerate(("success (successes/attempts)", "completion (grasped/objects)")):
+        cv2.rectangle(img, (left + 260 * j, h - 22), (left + 260 * j + 14, h - 8), colours[j], -1)
+        cv2.putText(img, name, (left + 260 * j + 20, h - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ok, png = cv2.imencode(".png", img)
+    if not ok:
+        raise RuntimeError(f"could not encode the chart for {path}")
+    from transcg.io import atomic_write_bytes
+
+    atomic_write_bytes(path, png.tobytes())
+    return path
+
+
+def runs_of(rows: list[PaperRow]) -> dict[str, list[ExperimentRecord]]:
+    """The rows that ran, keyed ``depth/engine`` (for ``grasping.trials.write_json`` / CSV)."""
+    return {f"{r.depth}/{r.engine}": list(r.experiments) for r in rows if not r.skipped}

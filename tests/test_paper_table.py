@@ -1,0 +1,73 @@
+"""Table V in simulation: the markdown table, the bar chart and the skipped DFNet row."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.paper_table import PaperRow, bar_chart_png, markdown_table, paper_options, run_paper, runs_of
+from grasping.execute import GraspOutcome
+from grasping.trials import AttemptResult, run_experiment
+
+ROW = np.concatenate([[0.8, 0.05, 0.02, 0.02], np.eye(3).reshape(-1), [0.0, 0.0, 0.5], [-1]])
+
+
+class Table:
+    """Three objects; the script's outcomes in order (success removes the target)."""
+
+    def __init__(self, script):
+        self.left, self.script = [1, 2, 3], list(script)
+
+    def objects(self):
+        return (1, 2, 3)
+
+    def remaining(self):
+        return tuple(self.left)
+
+    def capture(self):
+        from grasping.devices import Frame
+
+        return Frame(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.float32), np.eye(3), np.eye(4))
+
+    def attempt(self, grasp, frame):
+        ok, target = self.script.pop(0)
+        if ok:
+            self.left.remove(target)
+        return AttemptResult(GraspOutcome(ok, "success" if ok else "empty", {"stage": "t"}), target,
+                             target if ok else None)
+
+
+def _rows():
+    clear = run_experiment(Table([(True, 1), (False, 2), (True, 2), (True, 3)]), lambda f: ROW)
+    stuck = run_experiment(Table([(True, 1), (False, 2), (False, 2), (False, 2)]), lambda f: ROW)
+    return [PaperRow("mujoco", "gt", "ideal", (clear,), 90.0),
+            PaperRow("mujoco", "raw", "d435", (stuck,), 120.0),
+            PaperRow("mujoco", "dfnet", "d435", skipped="--depth dfnet needs DFNet weights. Train them")]
+
+
+def test_markdown_table_has_both_success_rates_completion_and_intervals():
+    text = markdown_table(_rows())
+    lines = text.splitlines()
+    assert "paper success (objects / attempts)" in lines[0] and "[95 % CI]" in lines[0]
+    gt = next(line for line in lines if line.startswith("| gt |"))
+    # 3 objects, 4 attempts: paper 3/4, ours 3/4 [30, 95], completion 3/3 [44, 100]
+    assert "| 3 | 4 | 75.0 % | 75.0 % [30, 95] | 100.0 % [44, 100] | 1.5 min |" in gt
+    raw = next(line for line in lines if line.startswith("| raw |"))
+    assert "| 3 | 4 | 75.0 % | 25.0 % [5, 70] | 33.3 % [6, 79] |" in raw  # objects/attempts flatters it
+    assert "skipped: --depth dfnet needs DFNet weights" in text and "80.4 %" in lines[-1]
+    assert set(runs_of(_rows())) == {"gt/mujoco", "raw/mujoco"}
+
+
+def test_bar_chart_is_a_png(tmp_path):
+    import cv2
+
+    path = bar_chart_png(_rows(), tmp_path / "docs" / "chart.png")
+    img = cv2.imread(str(path))
+    assert img is not None and img.shape == (420, 160 + 150 * 2, 3)
+    assert (img != 255).any(axis=2).mean() > 0.05  # bars, whiskers and labels were drawn
+
+
+def test_missing_dfnet_weights_skip_the_row_with_the_reason(tmp_path):
+    opts = paper_options(dfnet_weights=str(tmp_path / "missing.safetensors"))
+    assert opts.experiments == 5 and opts.objects == (7, 8) and opts.split == "test"
+    (row,) = run_paper(opts, depths=("dfnet",), progress=False)
+    assert row.depth == "dfnet" and not row.experiments and "missing.safetensors" in row.skipped
