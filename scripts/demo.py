@@ -24,22 +24,26 @@ DEMO_ARGS = ["--experiments", "1", "--objects", "4", "--depth", "raw,inpaint,gt"
 EXPLANATION = """\
 TransCG-Sim demo: grasping transparent objects with the TransCG paper's protocol (Table V), simulated.
 
-The experiment places 4 objects at random on a table (a TransCG-style test scene: every held-out
-object that fits the 85 mm Robotiq 2F-85, topped up with training objects), in front of a simulated
-UR5e. A fixed D435-like active-stereo camera (Mitsuba 3 rendering, infrared dot pattern, stereo
+The experiment places 4 objects at random on a table, drawn only from the 12 held-out (novel) test
+objects, in front of a simulated UR5e with a Robotiq 2F-85. Grasps are judged by the jaw opening at
+their contacts, so rims of cups and bowls, necks of bottles and walls of containers fit the 85 mm
+gripper. A fixed D435-like active-stereo camera (Mitsuba 3 rendering, infrared dot pattern, stereo
 matching) captures RGB and raw depth, which fails on glass as real sensors do. The grasping pipeline
 turns a depth map into a point cloud, plans grasps with the analytic antipodal planner
 (grasping/baseline.py, no training needed) and executes the best collision-free, reachable grasp in
-MuJoCo (pre-grasp, approach, close, lift 15 cm, hold). A lifted object is removed; grasping repeats
-until the table is clear or one object has failed 3 times.
+MuJoCo (pre-grasp, approach, close, lift 15 cm, hold); like a real UR5e, the arm makes a protective
+stop only on contact force (150 N) or when it pushes an object away, not on any touch. A lifted
+object is carried to a drop point off the table area; grasping repeats until the table is clear or
+one object has failed 3 times.
 
 The same scene is run three times with different depth given to the planner:
   raw      the sensor's depth as captured (holes and wrong depth on glass)
   inpaint  the classical baseline: OpenCV inpainting of the missing pixels
   gt       the simulator's exact depth (an oracle: the upper bound depth completion aims at)
 DFNet-completed depth (--depth dfnet) joins the comparison once weights from scripts/train_dfnet.py
-exist. Success rate = successful attempts / attempts (the paper's objects / attempts at 100 %
-completion), completion rate = grasped objects / objects.
+exist. The table prints the paper's success rate (objects / attempts), ours (successful attempts /
+attempts), the completion rate (grasped objects / objects) and Wilson 95 % intervals.
+`python scripts/grasp_trials.py --paper` runs the paper-sized comparison (docs/table_v_sim.md).
 """
 
 
