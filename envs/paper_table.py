@@ -150,3 +150,51 @@ def bar_chart_png(rows: list[PaperRow], path, title: str = "Table V, simulated")
 def runs_of(rows: list[PaperRow]) -> dict[str, list[ExperimentRecord]]:
     """The rows that ran, keyed ``depth/engine`` (for ``grasping.trials.write_json`` / CSV)."""
     return {f"{r.depth}/{r.engine}": list(r.experiments) for r in rows if not r.skipped}
+
+
+def per_object_oracle(engine: str = "mujoco", tries: int = 3, seed: int = 1000, names=None,
+                      progress: bool = True) -> dict[str, list[str]]:
+    """Each test object alone on the table, grasped from ground-truth depth once per scene seed.
+
+    Args:
+        engine: physics engine. tries: scenes per object (seeds ``seed .. seed + tries - 1``).
+        names: object names (default: the 12 test objects).
+    Returns:
+        ``{name: [outcome kind per try]}`` (``"no_grasp"`` when the planner found none).
+    """
+    from tqdm import tqdm
+
+    from envs.backends.sim import SimBackend, SimBackendConfig
+    from envs.pipeline import GraspPipeline, PipelineConfig
+    from sim.objects import targets
+
+    names = list(names or (s.name for s in targets("test")))
+    out = {}
+    for name in tqdm(names, desc=f"oracle per object ({engine})", disable=not progress):
+        backend = SimBackend(SimBackendConfig(engine=engine, camera="ideal", scene_type="isolated",
+                                              object_names=(name,)))
+        kinds = []
+        for k in range(tries):
+            backend.reset(seed + k)
+            frame = backend.capture()
+            grasp = GraspPipeline(PipelineConfig(depth="gt"), reachable=backend.reachable, seed=k)(frame)
+            kinds.append("no_grasp" if grasp is None else backend.attempt(grasp, frame).outcome.kind)
+        out[name] = kinds
+    return out
+
+
+def per_object_markdown(results: dict[str, dict[str, list[str]]]) -> str:
+    """``{engine: per_object_oracle(...)}`` as a markdown table: successes / tries and the kinds."""
+    engines = list(results)
+    lines = ["| object | " + " | ".join(f"{e}: grasped / tries (outcomes)" for e in engines) + " |",
+             "|---|" + "---|" * len(engines)]
+    for name in next(iter(results.values())):
+        cells = []
+        for e in engines:
+            kinds = results[e][name]
+            cells.append(f"{kinds.count('success')} / {len(kinds)} ({', '.join(kinds)})")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    totals = [f"{sum(k.count('success') for k in r.values())} / {sum(len(k) for k in r.values())}"
+              for r in results.values()]
+    lines.append("| **total** | " + " | ".join(totals) + " |")
+    return "\n".join(lines)

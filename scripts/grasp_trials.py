@@ -85,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--paper", action="store_true", help="Table V in simulation: the paper's protocol for "
                    "raw, inpaint, dfnet and gt on identical scenes (and gt on pybullet); writes --out-dir")
+    p.add_argument("--per-object", action="store_true", help="each of the 12 test objects alone, grasped "
+                   "from ground-truth depth in 3 scenes, on mujoco and pybullet; writes --out-dir/oracle_per_object.md")
     p.add_argument("--out-dir", default=str(Path(__file__).resolve().parents[1] / "docs"),
                    help="where --paper writes table_v_sim.md/.png/.json (default docs/)")
     return p
@@ -111,6 +113,8 @@ def main(argv=None) -> dict:
     args = build_parser().parse_args(argv)
     if args.paper:
         return paper_main(args)
+    if args.per_object:
+        return per_object_main(args)
     try:
         opts = options_from_args(args)
         start = time.perf_counter()
@@ -128,6 +132,23 @@ def main(argv=None) -> dict:
     results = results_dict(runs, config)
     summary = {label: r["total"] for label, r in results["runs"].items()}
     print(json.dumps({"wall_time_s": config["wall_time_s"], "totals": summary}))
+    return results
+
+
+def per_object_main(args) -> dict:
+    """``--per-object``: the oracle on each test object alone, both engines; writes the table."""
+    from envs.paper_table import per_object_markdown, per_object_oracle
+    from transcg.io import atomic_write_text
+
+    start = time.perf_counter()
+    results = {e: per_object_oracle(e, progress=not args.no_progress) for e in ("mujoco", "pybullet")}
+    wall = round(time.perf_counter() - start, 1)
+    table = per_object_markdown(results)
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "oracle_per_object.md", f"{table}\n\nMade by `python scripts/grasp_trials.py "
+                                                    f"--per-object` in {wall / 60:.1f} min.\n")
+    print(f"{table}\n\nwrote {out}/oracle_per_object.md in {wall / 60:.1f} min")
     return results
 
 

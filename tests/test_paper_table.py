@@ -71,3 +71,12 @@ def test_missing_dfnet_weights_skip_the_row_with_the_reason(tmp_path):
     assert opts.experiments == 5 and opts.objects == (7, 8) and opts.split == "test"
     (row,) = run_paper(opts, depths=("dfnet",), progress=False)
     assert row.depth == "dfnet" and not row.experiments and "missing.safetensors" in row.skipped
+
+
+def test_per_object_markdown_counts_successes():
+    from envs.paper_table import per_object_markdown
+
+    text = per_object_markdown({"mujoco": {"cup": ["success", "success", "slipped"], "jar": ["success"] * 3},
+                                "pybullet": {"cup": ["no_grasp"] * 3, "jar": ["success", "empty", "success"]}})
+    assert "| cup | 2 / 3 (success, success, slipped) | 0 / 3 (no_grasp, no_grasp, no_grasp) |" in text
+    assert text.splitlines()[-1] == "| **total** | 5 / 6 | 2 / 6 |"
