@@ -147,6 +147,23 @@ def bar_chart_png(rows: list[PaperRow], path, title: str = "Table V, simulated")
     return path
 
 
+def write_paper_outputs(rows: list[PaperRow], out_dir, config: dict, command: str) -> dict[str, Path]:
+    """``table_v_sim.md`` (the markdown table and the command that made it), ``.png`` (the bar
+    chart) and ``.json`` (every attempt; ``config`` and the skipped rows) in ``out_dir``."""
+    from grasping.trials import write_json
+    from transcg.io import atomic_write_text
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    wall = config.get("wall_time_s", sum(r.wall_s for r in rows))
+    paths = {"md": out / "table_v_sim.md", "png": out / "table_v_sim.png", "json": out / "table_v_sim.json"}
+    atomic_write_text(paths["md"], f"{markdown_table(rows)}\n\nMade by `{command}` in {wall / 60:.1f} min.\n")
+    bar_chart_png(rows, paths["png"])
+    skipped = {f"{r.depth}/{r.engine}": r.skipped for r in rows if r.skipped}
+    write_json(paths["json"], runs_of(rows), {**config, "skipped": skipped})
+    return paths
+
+
 def runs_of(rows: list[PaperRow]) -> dict[str, list[ExperimentRecord]]:
     """The rows that ran, keyed ``depth/engine`` (for ``grasping.trials.write_json`` / CSV)."""
     return {f"{r.depth}/{r.engine}": list(r.experiments) for r in rows if not r.skipped}

@@ -154,8 +154,8 @@ def per_object_main(args) -> dict:
 
 def paper_main(args) -> dict:
     """``--paper``: every depth source with the paper's protocol; writes the table and chart."""
-    from envs.paper_table import bar_chart_png, markdown_table, paper_options, run_paper, runs_of
-    from grasping.trials import format_table_v, write_json
+    from envs.paper_table import markdown_table, paper_options, run_paper, write_paper_outputs
+    from grasping.trials import format_table_v
 
     if args.backend != "sim":
         raise SystemExit("error: --paper runs in simulation (--backend sim)")
@@ -171,17 +171,9 @@ def paper_main(args) -> dict:
         else:
             print(format_table_v(r.experiments, title=f"\nTable V ({r.depth}, sim/{r.engine}/{r.camera}, "
                                                        f"{r.wall_s / 60:.1f} min)"))
-    out = Path(args.out_dir)
-    table = markdown_table(rows)
     command = "python scripts/grasp_trials.py --paper" + (f" --seed {args.seed}" if args.seed else "")
-    (out / "table_v_sim.md").parent.mkdir(parents=True, exist_ok=True)
-    from transcg.io import atomic_write_text
-
-    atomic_write_text(out / "table_v_sim.md", f"{table}\n\nMade by `{command}` in {wall / 60:.1f} min.\n")
-    bar_chart_png(rows, out / "table_v_sim.png")
-    config = {**opts.to_dict(), "wall_time_s": wall, "skipped": {f"{r.depth}/{r.engine}": r.skipped for r in rows if r.skipped}}
-    write_json(out / "table_v_sim.json", runs_of(rows), config)
-    print(f"\n{table}\n\nwrote {out}/table_v_sim.md, .png, .json in {wall / 60:.1f} min")
+    paths = write_paper_outputs(rows, args.out_dir, {**opts.to_dict(), "wall_time_s": wall}, command)
+    print(f"\n{markdown_table(rows)}\n\nwrote {', '.join(map(str, paths.values()))} in {wall / 60:.1f} min")
     summary = {f"{r.depth}/{r.engine}": (r.totals or {"skipped": r.skipped}) for r in rows}
     print(json.dumps({"wall_time_s": wall, "totals": summary}))
     return {"rows": rows, "wall_time_s": wall}

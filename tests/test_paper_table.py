@@ -80,3 +80,16 @@ def test_per_object_markdown_counts_successes():
                                 "pybullet": {"cup": ["no_grasp"] * 3, "jar": ["success", "empty", "success"]}})
     assert "| cup | 2 / 3 (success, success, slipped) | 0 / 3 (no_grasp, no_grasp, no_grasp) |" in text
     assert text.splitlines()[-1] == "| **total** | 5 / 6 | 2 / 6 |"
+
+
+def test_paper_outputs_are_written_with_the_command(tmp_path):
+    import json
+
+    from envs.paper_table import write_paper_outputs
+
+    paths = write_paper_outputs(_rows(), tmp_path / "docs", {"wall_time_s": 210.0}, "python x --paper")
+    md = paths["md"].read_text()
+    assert "| gt | mujoco | ideal |" in md and "Made by `python x --paper` in 3.5 min." in md
+    data = json.loads(paths["json"].read_text())
+    assert set(data["runs"]) == {"gt/mujoco", "raw/mujoco"} and "dfnet/mujoco" in data["config"]["skipped"]
+    assert paths["png"].stat().st_size > 1000
