@@ -232,3 +232,17 @@ def test_fp32_training_fallback_without_bf16(tiny_root, tmp_path, without_fast_c
 
     with pytest.raises(UnsupportedPrecisionError):
         StepRunner(_config(tiny_root, tmp_path / "run", precision="bf16"), torch.device("cpu"))
+
+
+def test_validation_scenes_stay_put_as_the_dataset_grows(monkeypatch):
+    """Indexing more scenes never moves a training scene into validation (no leakage on resume)."""
+    from transcg import data
+
+    def held_with(n_train):
+        monkeypatch.setattr(data, "read_metadata", lambda root: {"train": list(range(1, n_train + 1))})
+        return set(data.validation_scenes("unused", 0.1))
+
+    small, large = held_with(20), held_with(60)
+    assert small and small <= large  # earlier validation scenes remain validation scenes
+    assert not (large - small) & set(range(1, 21))  # no earlier training scene became validation
+    assert 2 <= len(large) <= 14  # about 10 % of 60

@@ -8,9 +8,9 @@ by nearest-neighbour interpolation, min–max normalises depth per image and dro
 mean ± c·std. Unlike the official loader, the intrinsics returned are scaled to the working size
 and follow the flips, rotations and crops, so normals computed from them are right.
 
-Splits: ``"train"`` and ``"test"`` as the dataset's metadata lists them, and ``"val"``: a seeded,
-type-stratified share of the *training* scenes (``val_fraction``), held out of ``"train"`` so that
-checkpoints are chosen without looking at the test split (held-out objects).
+Splits: ``"train"`` and ``"test"`` as the dataset's metadata lists them, and ``"val"``: a seeded
+share of the *training* scenes (``val_fraction``, see :func:`validation_scenes`), held out of
+``"train"`` so that checkpoints are chosen without looking at the test split (held-out objects).
 
 For CPU training, ``crop_size`` cuts a random window (DFNet is fully convolutional) and
 ``cache_dir`` keeps every sample decoded and resized at the working size (``prepare_cache``), so
@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from transcg.dataset import native_image_size, read_intrinsics, read_metadata, read_sample, read_scene_metadata, sample_index
+from transcg.dataset import native_image_size, read_intrinsics, read_metadata, read_sample, sample_index
 from transcg.geometry import scale_intrinsics
 from transcg.io import atomic_path
 
@@ -141,23 +141,23 @@ def to_sample_dict(rgb, depth, depth_gt, mask, K, cluttered: bool, depth_min: fl
 
 
 def validation_scenes(root, fraction: float, seed: int = 0) -> list[int]:
-    """Training scenes held out for validation: ``round(fraction · n)`` of each scene type (at
-    least one where ``fraction`` > 0 and the type has two or more scenes), chosen with ``seed``
-    (fixed by default, so training and evaluation hold out the same scenes)."""
+    """Training scenes held out for validation.
+
+    Each training scene draws one number in [0, 1) from (``seed``, its scene id) and is held out
+    when it is below ``fraction``. The rule looks at every scene on its own, so a dataset that
+    grows (``generate_dataset.py --index-only`` while generating, then the full index) keeps its
+    validation scenes validation scenes and its training scenes training scenes: nothing the model
+    was trained on ever moves into validation. Where no scene falls below ``fraction`` (tiny
+    datasets), the scene with the smallest number is held out, if there are at least two.
+    """
     if not 0.0 <= fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {fraction}")
-    if fraction == 0.0:
+    train = sorted(int(i) for i in read_metadata(root)["train"])
+    if fraction == 0.0 or len(train) < 2:
         return []
-    by_type: dict[str, list[int]] = {}
-    for scene_id in read_metadata(root)["train"]:
-        by_type.setdefault(read_scene_metadata(root, scene_id)["type"], []).append(int(scene_id))
-    rng = np.random.default_rng([seed, 7])
-    held = []
-    for scene_type in sorted(by_type):
-        ids = sorted(by_type[scene_type])
-        count = min(len(ids) - 1, max(1, int(round(fraction * len(ids)))))
-        held += [int(i) for i in rng.permutation(ids)[:count]]
-    return sorted(held)
+    draws = {i: float(np.random.default_rng([seed, 7, i]).random()) for i in train}
+    held = [i for i in train if draws[i] < fraction]
+    return held or [min(train, key=draws.get)]
 
 
 def random_crop(maps: dict, K: np.ndarray, size: tuple[int, int], rng: np.random.Generator) -> tuple[dict, np.ndarray]:
