@@ -13,11 +13,14 @@ that the flags override. Re-running the same command resumes from the last check
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import typing
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# libgomp reads this once, when torch loads: spinning OpenMP threads waste a shared machine's
+# cores (see transcg.train); the user's own setting wins
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from transcg.train import TrainConfig, train  # noqa: E402
 

@@ -11,6 +11,10 @@ windows (DFNet is fully convolutional; evaluation stays at the full working size
 "auto" runs the forward pass under bf16 autocast where the CPU has native bf16 (AMX/AVX512_BF16,
 see :mod:`transcg.cpu`) and in fp32 elsewhere, ``channels_last`` uses NHWC activations, and
 ``cache_dir`` keeps decoded, resized samples. ``scripts/bench_dfnet.py --train`` measures each.
+On a machine whose cores are busy with other work, ``threads=1`` (and ``OMP_WAIT_POLICY=PASSIVE``,
+which ``scripts/train_dfnet.py`` sets) avoids OpenMP threads spinning while they wait for a
+descheduled peer: measured here 9.6 s per 16-crop step at 1 thread against 82 s at 2 spinning
+threads, with a dataset generation and grasp trials running beside it.
 Checkpoints are chosen on ``eval_split="val"``: ``val_fraction`` of the training scenes, held out.
 
 Outputs in ``out_dir``: ``log.csv`` (one row per epoch), ``tb/`` (TensorBoard), ``checkpoints/``
@@ -68,6 +72,7 @@ class TrainConfig:
     precision: str = "auto"
     channels_last: bool = True
     cache_dir: str | None = None
+    threads: int | None = None
     max_steps_per_epoch: int | None = None
     num_workers: int = 2
     seed: int = 0
@@ -194,7 +199,8 @@ def _train_epoch(model, loader, loss_fn, optimizer, device, config, rank, epoch,
     if dist.is_initialized():
         dist.all_reduce(totals)  # mean over all processes' steps
     totals = totals.cpu()
-    return {f"train_{k}": float(v) / max(float(totals[-1]), 1.0) for k, v in zip(keys, totals[:-1])}
+    means = {f"train_{k}": float(v) / max(float(totals[-1]), 1.0) for k, v in zip(keys, totals[:-1])}
+    return {**means, "steps": steps}
 
 
 @torch.no_grad()
@@ -261,6 +267,8 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     ``step_hook(epoch, step)`` is called after every optimiser step (tests use it to interrupt).
     """
     rank, world, device = _setup(config)
+    if config.threads:
+        torch.set_num_threads(config.threads)
     out_dir = Path(config.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)

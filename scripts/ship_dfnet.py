@@ -1,0 +1,84 @@
+#!/usr/bin/env python
+"""Package a training run's best DFNet weights as the project's default, with a model card.
+
+    python scripts/ship_dfnet.py --run runs/dfnet-s48 --eval runs/table2.json \\
+        --command "scripts/train_dfnet.py ..." [--out transcg/weights/dfnet.safetensors]
+
+Writes ``dfnet.safetensors`` and, beside it, ``dfnet.json`` whose ``metadata.card`` records the data
+(the generator's configuration and sample counts), the training (commands, epochs, optimiser steps,
+wall and CPU hours from the run's log), the validation metrics of the chosen epoch and the test
+metrics of ``--eval`` (the last JSON line of ``scripts/eval_dfnet.py``). ``DepthCompleter()``
+loads it by default.
+"""
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+
+from transcg.dataset import read_metadata
+from transcg.infer import default_weights_path
+from transcg.model import load_dfnet, save_weights, weights_config_path
+from transcg.train import read_log
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", type=Path, required=True, help="train_dfnet.py --out-dir")
+    p.add_argument("--eval", type=Path, required=True, help="file with eval_dfnet.py's JSON line on the test split")
+    p.add_argument("--command", action="append", default=[], help="a command of the recipe (repeatable)")
+    p.add_argument("--cpu", default="", help="the CPU the run used, in words")
+    p.add_argument("--note", action="append", default=[], help="a fact about the run for the card (repeatable)")
+    p.add_argument("--out", type=Path, default=default_weights_path())
+    args = p.parse_args(argv)
+    best = args.run / "best.safetensors"
+    run_meta = json.loads(weights_config_path(best).read_text())["metadata"]
+    config = run_meta["train_config"]
+    rows = read_log(args.run)
+    evaluation = json.loads(args.eval.read_text().strip().splitlines()[-1])
+    data_root = Path(config["data_root"])
+    card = {
+        "weights": args.out.name,
+        "network": "DFNet (TransCG), 1,251,197 parameters, input convention 'metres'",
+        "data": _data(data_root),
+        "training": {
+            "commands": args.command,
+            "config": config,
+            "epochs_run": len(rows),
+            "optimizer_steps": sum(int(r.get("steps", 0)) for r in rows) or None,
+            "wall_hours": round(sum(float(r["time_s"]) for r in rows) / 3600, 2),
+            "cpu": args.cpu or os.uname().machine,
+            "chosen_epoch": run_meta["epoch"],
+            "notes": args.note,
+        },
+        "validation": {k[5:]: v for k, v in run_meta["metrics"].items() if k.startswith("eval_")},
+        "test": {"command": "scripts/eval_dfnet.py --data-root " + str(data_root), "split": evaluation["split"],
+                 "precision": evaluation["precision"], "results": evaluation["results"]},
+    }
+    model = load_dfnet(best)
+    save_weights(model, args.out, metadata={"card": _finite(card), "input_convention": {"kind": "metres"}})
+    print(json.dumps({"out": str(args.out), "bytes": args.out.stat().st_size, "epoch": run_meta["epoch"]}))
+
+
+def _data(root: Path) -> dict:
+    generation = json.loads((root / "generation.json").read_text())["config"]
+    meta = read_metadata(root)
+    return {"generator": generation, "scenes": meta["total_scenes"], "train_scenes": len(meta["train"]),
+            "test_scenes": len(meta["test"]), "train_samples": meta["train_samples"],
+            "test_samples": meta["test_samples"], "cameras": ["D435-like active stereo", "L515-like ToF"]}
+
+
+def _finite(value):
+    """The card with NaN/inf replaced by None (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+if __name__ == "__main__":
+    main()
