@@ -252,17 +252,21 @@ def _final_outcome(rig: Rig, details: dict) -> GraspOutcome:
     return GraspOutcome(False, "slipped", details)
 
 
-def place_at(rig: Rig, drop_xyz_world, config: ExecuteConfig = ExecuteConfig()) -> MotionResult:
+def place_at(rig: Rig, drop_xyz_world, config: ExecuteConfig = ExecuteConfig(),
+             carry_z_m: float | None = None) -> MotionResult:
     """Carry a held object to the world position ``drop_xyz_world`` (3,) metres and let it go.
 
-    The gripper keeps its orientation: straight up to the drop height (if it is below it), then
-    straight across to the drop point, then open. Returns the last motion's result; the gripper
-    opens whatever happened (a drop pose outside the workspace is where the paper's grasped
-    objects leave the table).
+    The gripper keeps its orientation: straight up to the carry height (the drop height, or
+    ``carry_z_m`` when higher: a glass hanging 20 cm below the fingers must clear the tallest
+    object left on the table), straight across to above the drop point, then open. Returns the
+    last motion's result; the gripper opens whatever happened (a drop point outside the workspace
+    is where the paper's grasped objects leave the table).
     """
     drop = np.asarray(drop_xyz_world, dtype=np.float64)
     if drop.shape != (3,) or not np.all(np.isfinite(drop)):
         raise ValueError(f"drop_xyz_world must be 3 finite numbers (metres), got {drop_xyz_world!r}")
+    if carry_z_m is not None:
+        drop = np.array([drop[0], drop[1], max(drop[2], float(carry_z_m))])
     T_base_world = np.linalg.inv(rig.T_world_base)
     T_up = rig.T_world_base @ rig.arm.tcp_pose()
     res = MotionResult(True)

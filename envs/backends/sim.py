@@ -271,7 +271,7 @@ class SimBackend:
         self._moved = True
         removed = outcome.object_id if outcome.success else None
         if removed is not None and self.config.drop_xyz is not None:
-            res = place_at(self.rig, self.config.drop_xyz, self.config.execute)
+            res = place_at(self.rig, self.config.drop_xyz, self.config.execute, self._carry_z(outcome, removed))
             outcome = dataclasses.replace(outcome, details={**outcome.details, "drop": res.message or "released"})
         poses = self.object_poses()
         lost = tuple(k for k, T in poses.items() if k != removed and T[2, 3] < self.config.lost_below_m)
@@ -279,6 +279,14 @@ class SimBackend:
                      if o.instance != removed and o.instance not in lost)
         self._build(dataclasses.replace(self.scene, objects=keep))
         return AttemptResult(outcome, target, removed, lost)
+
+    def _carry_z(self, outcome: GraspOutcome, held: int) -> float:
+        """TCP height (m) at which the held object clears the tallest object left on the table:
+        it hangs at most the grasp's TCP height below the fingers."""
+        hang = float(outcome.details["T_world_tcp_goal"][2, 3])
+        tallest = max((float(self.lookup(o.object_id).size_m[2]) for o in self.scene.objects
+                       if o.instance != held), default=0.0)
+        return hang + tallest + 0.03
 
     def view(self) -> np.ndarray:
         """The latest camera image (H×W×3 uint8), capturing one if none was taken yet."""
