@@ -4,6 +4,7 @@
     python scripts/eval_dfnet.py --data-root data/sim-s48                     # shipped weights
     python scripts/eval_dfnet.py --data-root D --weights runs/dfnet/best.safetensors --error-maps out/maps
     python scripts/eval_dfnet.py --data-root D --methods dfnet --split val
+    python scripts/eval_dfnet.py --data-root D --figure docs/dfnet_error_maps.png --figure-samples 108 180 171
     python scripts/eval_dfnet.py --data-root data/sim --official-checkpoint checkpoint.tar   # official DFNet
     python scripts/eval_dfnet.py --data-root <real TransCG> --weights runs/dfnet/best.safetensors  # sim → real
 
@@ -29,9 +30,10 @@ import torch
 from envs.pipeline import inpaint_depth
 from transcg.convention import InputConvention, read_convention
 from transcg.cpu import cpu_features, resolve_precision
-from transcg.evaluate import (TABLE_HEADER, EvalConfig, dfnet_predictor, error_map_writer, evaluate_predictor,
-                              model_size_mb, peak_rss_mb, table_row)
+from transcg.evaluate import (TABLE_HEADER, EvalConfig, dfnet_predictor, error_map_collector, error_map_figure,
+                              error_map_writer, evaluate_predictor, model_size_mb, peak_rss_mb, table_row)
 from transcg.infer import default_weights_path
+from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES
 from transcg.model import count_parameters, load_dfnet
 from transcg.official import load_official_dfnet
@@ -67,6 +69,8 @@ def main(argv=None) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--error-maps", type=Path, default=None, help="folder for Fig.5-like DFNet PNG strips")
     p.add_argument("--num", type=int, default=8, help="number of error-map strips")
+    p.add_argument("--figure", type=Path, default=None, help="one PNG of DFNet error maps of --figure-samples")
+    p.add_argument("--figure-samples", type=int, nargs="+", default=[0], help="sample indices for --figure")
     p.add_argument("--markdown", action="store_true", help="also print Markdown tables")
     args = p.parse_args(argv)
     if args.threads:
@@ -108,8 +112,18 @@ def _load(args):
 def _evaluate(method: str, args, config: EvalConfig, model, convention: InputConvention) -> dict:
     if method != "dfnet":
         return evaluate_predictor(_raw if method == "raw" else _inpaint, config)
-    hook = error_map_writer(args.error_maps, args.num) if args.error_maps else None
+    hooks = [error_map_writer(args.error_maps, args.num)] if args.error_maps else []
+    if args.figure:
+        collect, strips = error_map_collector(args.figure_samples)
+        hooks.append(collect)
+
+    def hook(i, sample, pred):
+        for h in hooks:
+            h(i, sample, pred)
+
     groups = evaluate_predictor(dfnet_predictor(model, config.precision, config.device, convention), config, hook)
+    if args.figure:
+        atomic_write_png(args.figure, error_map_figure([strips[i] for i in sorted(strips)]))
     for result in groups.values():
         result.update(peak_mb=peak_rss_mb(), size_mb=model_size_mb(model), params=count_parameters(model))
     return groups

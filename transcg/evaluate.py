@@ -197,16 +197,45 @@ def error_map_strip(rgb: np.ndarray, raw: np.ndarray, pred: np.ndarray, gt: np.n
     return np.concatenate(panels, axis=1)
 
 
+def _strip_of(sample: dict, pred: np.ndarray, depth_range) -> np.ndarray:
+    rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+    return error_map_strip(rgb, sample["depth"].numpy(), pred, sample["depth_gt"].numpy(),
+                           sample["initial_loss_mask"].numpy(), depth_range)
+
+
 def error_map_writer(out_dir, num: int, depth_range=(0.3, 1.5)):
     """An ``on_sample`` callback writing :func:`error_map_strip` PNGs for the first ``num`` samples."""
     out_dir = Path(out_dir)
 
     def on_sample(i, sample, pred):
-        if i >= num:
-            return
-        rgb = (sample["rgb"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-        strip = error_map_strip(rgb, sample["depth"].numpy(), pred, sample["depth_gt"].numpy(),
-                                sample["initial_loss_mask"].numpy(), depth_range)
-        atomic_write_png(out_dir / f"error_map_{i:04d}.png", strip)
+        if i < num:
+            atomic_write_png(out_dir / f"error_map_{i:04d}.png", _strip_of(sample, pred, depth_range))
 
     return on_sample
+
+
+#: Column titles of :func:`error_map_figure`.
+FIGURE_COLUMNS = ("RGB", "raw depth", "DFNet", "ground truth", "|DFNet - gt| on glass, 0-10 cm")
+
+
+def error_map_collector(indices, depth_range=(0.3, 1.5)):
+    """``(on_sample, strips)``: the callback keeps the strips of the samples in ``indices``."""
+    wanted, strips = set(int(i) for i in indices), {}
+
+    def on_sample(i, sample, pred):
+        if i in wanted:
+            strips[i] = _strip_of(sample, pred, depth_range)
+
+    return on_sample, strips
+
+
+def error_map_figure(strips: list[np.ndarray]) -> np.ndarray:
+    """Strips stacked under a title row naming the five columns (uint8 RGB)."""
+    if not strips:
+        raise ValueError("error_map_figure needs at least one strip")
+    width = strips[0].shape[1]
+    column = width // len(FIGURE_COLUMNS)
+    header = np.full((28, width, 3), 255, np.uint8)
+    for k, title in enumerate(FIGURE_COLUMNS):
+        cv2.putText(header, title, (k * column + 6, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.concatenate([header, *strips], axis=0)
