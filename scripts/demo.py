@@ -13,11 +13,10 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "scripts"))
+sys.path.insert(0, str(REPO / "scripts"))  # grasp_trials.py is a script beside this one, not a package module
 
 OUT = REPO / "runs" / "demo"
-DEMO_ARGS = ["--experiments", "1", "--objects", "4", "--depth", "raw,inpaint,gt", "--camera", "d435",
+DEMO_ARGS = ["--experiments", "1", "--objects", "4", "--depth", "raw,inpaint,dfnet,gt", "--camera", "d435",
              "--quality", "preview", "--image-size", "320x180", "--seed", "0",
              "--json", str(OUT / "trials.json"), "--csv", str(OUT / "trials.csv"), "--strip", str(OUT / "strip")]
 
@@ -36,12 +35,12 @@ stop only on contact force (150 N) or when it pushes an object away, not on any 
 object is carried to a drop point off the table area; grasping repeats until the table is clear or
 one object has failed 3 times.
 
-The same scene is run three times with different depth given to the planner:
+The same scene is run four times with different depth given to the planner:
   raw      the sensor's depth as captured (holes and wrong depth on glass)
   inpaint  the classical baseline: OpenCV inpainting of the missing pixels
+  dfnet    DFNet-completed depth (the shipped weights, trained on the simulator's own data)
   gt       the simulator's exact depth (an oracle: the upper bound depth completion aims at)
-DFNet-completed depth (--depth dfnet) joins the comparison once weights from scripts/train_dfnet.py
-exist. The table prints the paper's success rate (objects / attempts), ours (successful attempts /
+The table prints the paper's success rate (objects / attempts), ours (successful attempts /
 attempts), the completion rate (grasped objects / objects) and Wilson 95 % intervals.
 `python scripts/grasp_trials.py --paper` runs the paper-sized comparison (docs/table_v_sim.md).
 """

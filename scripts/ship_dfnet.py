@@ -17,6 +17,7 @@ import math
 import os
 from pathlib import Path
 
+from transcg.convention import InputConvention
 from transcg.dataset import read_metadata
 from transcg.infer import default_weights_path
 from transcg.model import load_dfnet, save_weights, weights_config_path
@@ -57,7 +58,7 @@ def main(argv=None) -> None:
                  "precision": evaluation["precision"], "results": evaluation["results"]},
     }
     model = load_dfnet(best)
-    save_weights(model, args.out, metadata={"card": _finite(card), "input_convention": {"kind": "metres"}})
+    save_weights(model, args.out, metadata={"card": _finite(card), "input_convention": InputConvention().to_dict()})
     print(json.dumps({"out": str(args.out), "bytes": args.out.stat().st_size, "epoch": run_meta["epoch"]}))
 
 

@@ -1,5 +1,7 @@
 """DepthCompleter: any size, batches, missing depth, bad inputs, default weights."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -88,9 +90,33 @@ def test_weights_file_and_default(tmp_path):
     a = DepthCompleter(path, device="cpu", precision="fp32", image_size=(64, 48)).complete(rgb, depth)
     b = DepthCompleter(model=model, device="cpu", precision="fp32", image_size=(64, 48)).complete(rgb, depth)
     np.testing.assert_allclose(a, b, atol=1e-6)
-    if not default_weights_path().is_file():
-        with pytest.raises(FileNotFoundError, match="train_dfnet"):
-            DepthCompleter(device="cpu")
+
+
+def test_missing_default_weights_say_how_to_train_them(tmp_path, monkeypatch):
+    from transcg import infer
+
+    monkeypatch.setattr(infer, "default_weights_path", lambda: tmp_path / "dfnet.safetensors")
+    with pytest.raises(FileNotFoundError, match="train_dfnet"):
+        DepthCompleter(device="cpu")
+
+
+#: A D435 test-split sample (held-out objects) at 320×240, from scripts/export_dfnet_sample.py.
+SHIPPED_SAMPLE = Path(__file__).parent / "data" / "dfnet_sample.npz"
+
+
+def test_shipped_weights_complete_glass_closer_to_the_truth_than_raw_depth():
+    """The default weights load with no download and, on a sample of held-out objects, bring the
+    depth on the transparent mask much closer to the ground truth than the sensor's."""
+    assert default_weights_path().is_file(), "transcg/weights/dfnet.safetensors must ship"
+    sample = np.load(SHIPPED_SAMPLE)
+    rgb, raw, gt, mask = sample["rgb"], sample["depth"], sample["depth_gt"], sample["mask"]
+    completed = DepthCompleter(device="cpu", precision="fp32").complete(rgb, raw)
+    on_glass = mask & (gt > 0)
+    assert on_glass.sum() > 1000
+    raw_error = np.abs(raw - gt)[on_glass].mean()
+    completed_error = np.abs(completed - gt)[on_glass].mean()
+    assert completed_error < 0.5 * raw_error, (completed_error, raw_error)
+    assert completed.dtype == np.float32 and np.isfinite(completed).all()
 
 
 @requires_bf16
