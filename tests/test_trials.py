@@ -246,6 +246,17 @@ def test_real_backend_refuses_unsafe_grasps_before_anything_moves(real_cell):
     assert [m[0] for m in motions(events)] == ["stopJ"]  # the refusal stops the arm; no motion was ever sent
 
 
+def _write_real_config(path, cfg, **sections):
+    """The real-backend config file a user would write for the loopback fakes of ``cfg``
+    (dry run), plus any extra top-level ``sections`` (e.g. ``cell``)."""
+    path.write_text(json.dumps({"arm": {"robot_ip": "127.0.0.1", "tcp_offset": list(TCP_OFFSET), "poll_period_s": 0.001},
+                                "gripper": {"port": cfg.gripper.port}, "calibration_path": str(cfg.calibration_path),
+                                "camera": {"model": "d435", "serial": "123", "color_size": [6, 4]},
+                                "safety": {"workspace_min_m": [-0.8, -0.5, 0.02], "workspace_max_m": [-0.2, 0.3, 0.6]},
+                                **sections}))
+    return path
+
+
 def test_real_backend_dry_run_through_the_env_moves_nothing(real_cell, tmp_path):
     import gymnasium as gym
     import envs  # noqa: F401
@@ -253,13 +264,7 @@ def test_real_backend_dry_run_through_the_env_moves_nothing(real_cell, tmp_path)
 
     config, events = real_cell
     cfg = config(False)
-    path = tmp_path / "real.json"
-    path.write_text(json.dumps({"arm": {"robot_ip": "127.0.0.1", "tcp_offset": list(TCP_OFFSET),
-                                        "poll_period_s": 0.001},
-                                "gripper": {"port": cfg.gripper.port},
-                                "camera": {"model": "d435", "serial": "123", "color_size": [6, 4]},
-                                "calibration_path": str(cfg.calibration_path),
-                                "safety": {"workspace_min_m": [-0.8, -0.5, 0.02], "workspace_max_m": [-0.2, 0.3, 0.6]}}))
+    path = _write_real_config(tmp_path / "real.json", cfg)
     assert RealConfig.from_file(path).execute is False
     env = gym.make("TransparentGrasp-v0", backend="real", real_config=str(path), num_objects=2)
     try:
@@ -304,11 +309,7 @@ def test_grasp_trials_script_real_backend_dry_run(real_cell, tmp_path):
 
     config, events = real_cell
     cfg = config(False)
-    path = tmp_path / "real.json"
-    path.write_text(json.dumps({"arm": {"robot_ip": "127.0.0.1", "tcp_offset": list(TCP_OFFSET), "poll_period_s": 0.001},
-                                "gripper": {"port": cfg.gripper.port}, "calibration_path": str(cfg.calibration_path),
-                                "camera": {"model": "d435", "serial": "123", "color_size": [6, 4]},
-                                "safety": {"workspace_min_m": [-0.8, -0.5, 0.02], "workspace_max_m": [-0.2, 0.3, 0.6]}}))
+    path = _write_real_config(tmp_path / "real.json", cfg)
     results = main(["--backend", "real", "--real-config", str(path), "--experiments", "2", "--objects", "3",
                     "--depth", "raw,inpaint", "--no-progress"])
     assert set(results["runs"]) == {"raw", "inpaint"} and len(results["experiments"]) == 2
@@ -381,12 +382,7 @@ def test_grasp_trials_script_passes_cell_poses_to_the_real_backend(real_cell, tm
 
     config, events = real_cell
     cfg = config(False)
-    path = tmp_path / "real.json"
-    path.write_text(json.dumps({"arm": {"robot_ip": "127.0.0.1", "tcp_offset": list(TCP_OFFSET), "poll_period_s": 0.001},
-                                "gripper": {"port": cfg.gripper.port}, "calibration_path": str(cfg.calibration_path),
-                                "camera": {"model": "d435", "serial": "123", "color_size": [6, 4]},
-                                "safety": {"workspace_min_m": [-0.8, -0.5, 0.02], "workspace_max_m": [-0.2, 0.3, 0.6]},
-                                "cell": {"drop_xyz_m": [-0.3, 0.2, 0.35]}}))
+    path = _write_real_config(tmp_path / "real.json", cfg, cell={"drop_xyz_m": [-0.3, 0.2, 0.35]})
     base = ["--backend", "real", "--real-config", str(path), "--experiments", "1", "--objects", "2",
             "--depth", "raw", "--no-progress"]
     results = main(base + ["--home-joints", ",".join(map(str, HOME_Q))])
