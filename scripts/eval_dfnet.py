@@ -30,12 +30,12 @@ import torch
 from envs.pipeline import inpaint_depth
 from transcg.convention import InputConvention, read_convention
 from transcg.cpu import cpu_features, resolve_precision
-from transcg.evaluate import (TABLE_HEADER, EvalConfig, dfnet_predictor, error_map_collector, error_map_figure,
-                              error_map_writer, evaluate_predictor, model_size_mb, peak_rss_mb, table_row)
+from transcg.evaluate import (TABLE_HEADER, EvalConfig, error_map_collector, error_map_figure, error_map_writer,
+                              evaluate_model, evaluate_predictor, table_row)
 from transcg.infer import default_weights_path
 from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES
-from transcg.model import count_parameters, load_dfnet
+from transcg.model import load_dfnet
 from transcg.official import load_official_dfnet
 
 METHODS = ("raw", "inpaint", "dfnet")
@@ -121,11 +121,9 @@ def _evaluate(method: str, args, config: EvalConfig, model, convention: InputCon
         for h in hooks:
             h(i, sample, pred)
 
-    groups = evaluate_predictor(dfnet_predictor(model, config.precision, config.device, convention), config, hook)
+    groups = evaluate_model(model, config, hook, convention)
     if args.figure:
         atomic_write_png(args.figure, error_map_figure([strips[i] for i in sorted(strips)]))
-    for result in groups.values():
-        result.update(peak_mb=peak_rss_mb(), size_mb=model_size_mb(model), params=count_parameters(model))
     return groups
 
 

@@ -95,12 +95,13 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
             start = time.perf_counter()
             pred = predict(rgb, depth)
             elapsed = time.perf_counter() - start
+            pred = pred.cpu().float()
             for key in (group, "all"):
                 accumulators.setdefault(key, MetricAccumulator()).update(
-                    pred.cpu().float(), sample["depth_gt"][None], sample["initial_loss_mask"][None])
+                    pred, sample["depth_gt"][None], sample["initial_loss_mask"][None])
                 times.setdefault(key, []).append(elapsed)
             if on_sample is not None:
-                on_sample(i, sample, pred[0].cpu().float().numpy())
+                on_sample(i, sample, pred[0].numpy())
     results = {}
     for key in [g for g in CAMERA_GROUPS.values() if g in accumulators] + ["all"]:
         result = accumulators[key].compute()
@@ -135,23 +136,22 @@ def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convent
     return predict
 
 
-def evaluate_model(model: DFNet, config: EvalConfig, on_sample=None) -> dict:
-    """Table II figures of ``model`` on the split (all cameras together): metrics, ms per image
-    (batch 1), peak memory, size. Per-camera results are under ``"by_camera"``."""
+def evaluate_model(model: DFNet, config: EvalConfig, on_sample=None,
+                   convention: InputConvention | None = None) -> dict[str, dict]:
+    """:func:`evaluate_predictor` for a DFNet (inference path at ``config.precision``, input
+    ``convention``), each group's result also holding peak memory (``peak_mb``, with
+    ``peak_memory_kind``), ``size_mb`` and ``params``."""
     device = torch.device(config.device)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    groups = evaluate_predictor(dfnet_predictor(model, config.precision, device), config, on_sample)
-    result = dict(groups["all"])
-    result.update({
+    groups = evaluate_predictor(dfnet_predictor(model, config.precision, device, convention), config, on_sample)
+    extras = {
         "peak_mb": (torch.cuda.max_memory_allocated(device) / 1e6 if device.type == "cuda" else peak_rss_mb()),
         "peak_memory_kind": "cuda_allocated" if device.type == "cuda" else "process_rss",
         "size_mb": model_size_mb(model),
         "params": count_parameters(model),
-        "num_samples": groups["all"]["num_images"] + groups["all"]["num_skipped"],
-        "by_camera": {k: v for k, v in groups.items() if k != "all"},
-    })
-    return result
+    }
+    return {key: {**result, **extras} for key, result in groups.items()}
 
 
 TABLE_HEADER = (f"{'method':<12} {'RMSE':>7} {'REL':>7} {'MAE':>7} {'δ1.05':>7} {'δ1.10':>7} {'δ1.25':>7} "
@@ -167,11 +167,6 @@ def table_row(name: str, result: dict) -> str:
 
     return (f"{name:<12} {vals[0]:7.3f} {vals[1]:7.3f} {vals[2]:7.3f} {vals[3]:7.2f} {vals[4]:7.2f} {vals[5]:7.2f} "
             f"{opt('peak_mb', '8.0f')} {result['ms_per_image']:8.1f} {opt('size_mb', '8.2f')}")
-
-
-def format_table_row(name: str, result: dict) -> str:
-    """The paper's Table II header and one row for ``result`` (from :func:`evaluate_model`)."""
-    return TABLE_HEADER + "\n" + table_row(name, result)
 
 
 def _colorize(values: np.ndarray, lo: float, hi: float, invalid: np.ndarray | None = None) -> np.ndarray:
