@@ -227,11 +227,11 @@ def test_fp32_training_fallback_without_bf16(tiny_root, tmp_path, without_fast_c
     from transcg.train import StepRunner
 
     config = _config(tiny_root, tmp_path / "run", epochs=1, precision="auto")
-    assert StepRunner(config, torch.device("cpu")).precision == "fp32"
+    assert StepRunner.from_config(config, torch.device("cpu")).precision == "fp32"
     from transcg.cpu import UnsupportedPrecisionError
 
     with pytest.raises(UnsupportedPrecisionError):
-        StepRunner(_config(tiny_root, tmp_path / "run", precision="bf16"), torch.device("cpu"))
+        StepRunner.from_config(_config(tiny_root, tmp_path / "run", precision="bf16"), torch.device("cpu"))
 
 
 def test_validation_scenes_stay_put_as_the_dataset_grows(monkeypatch):

@@ -18,6 +18,7 @@ from torch import nn
 from transcg.loss import DFNetLoss
 from transcg.metrics import METRIC_NAMES, compute_metrics
 from transcg.model import DFNet
+from transcg.train import StepRunner
 
 
 def synthetic_batch(n: int, width: int = 320, height: int = 240, seed: int = 0) -> dict:
@@ -172,30 +173,20 @@ def train_step_rates(options: list[TrainOption], repeats: int = 3, rounds: int =
     runs = {}
     for opt in options:
         torch.manual_seed(seed)
-        fmt = torch.channels_last if opt.channels_last else torch.contiguous_format
-        model = DFNet().train().to(memory_format=fmt)
+        runner = StepRunner(opt.precision, opt.channels_last)
+        model = runner.prepare(DFNet().train())
         batch = synthetic_batch(opt.batch_size, opt.size[0], opt.size[1], seed=seed)
-        batch["rgb"] = batch["rgb"].contiguous(memory_format=fmt)
-        runs[opt.name] = (opt, model, torch.optim.AdamW(model.parameters(), lr=1e-4), batch, [])
+        runs[opt.name] = (opt, runner, model, torch.optim.AdamW(model.parameters(), lr=1e-4), batch, [])
     loss_fn = DFNetLoss()
-
-    def step(opt, model, optimizer, batch):
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=opt.precision == "bf16"):
-            pred = model(batch["rgb"], batch["depth"]).float()
-        loss, _ = loss_fn(pred, batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-
     for _ in range(rounds):
-        for opt, model, optimizer, batch, times in runs.values():
-            step(opt, model, optimizer, batch)
+        for opt, runner, model, optimizer, batch, times in runs.values():
+            runner.step(model, batch, loss_fn, optimizer)
             for _ in range(repeats):
                 start = time.perf_counter()
-                step(opt, model, optimizer, batch)
+                runner.step(model, batch, loss_fn, optimizer)
                 times.append(time.perf_counter() - start)
     out = {}
-    for name, (opt, _, _, _, times) in runs.items():
+    for name, (opt, _, _, _, _, times) in runs.items():
         s = statistics.median(times)
         out[name] = {"s_per_step": s, "samples_per_s": opt.batch_size / s,
                      "mpix_per_s": opt.batch_size * opt.size[0] * opt.size[1] / s / 1e6,

@@ -153,12 +153,19 @@ def _to_device(batch: dict, device: torch.device) -> dict:
 
 
 class StepRunner:
-    """The forward pass as ``config`` sets it up: bf16 autocast where it is native, NHWC input."""
+    """A training step as the CPU options set it up: bf16 autocast where it is native (see
+    :func:`transcg.cpu.resolve_precision`), NHWC input with ``channels_last``. The trainer and
+    ``scripts/bench_dfnet.py --train`` both step through it."""
 
-    def __init__(self, config: TrainConfig, device: torch.device):
-        self.precision = resolve_precision(config.precision, device)
+    def __init__(self, precision: str = "auto", channels_last: bool = True, device: str | torch.device = "cpu"):
+        device = torch.device(device)
+        self.precision = resolve_precision(precision, device)
         self.device_type = device.type
-        self.memory_format = torch.channels_last if config.channels_last else torch.contiguous_format
+        self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
+
+    @classmethod
+    def from_config(cls, config: TrainConfig, device: torch.device) -> "StepRunner":
+        return cls(config.precision, config.channels_last, device)
 
     def prepare(self, model: torch.nn.Module) -> torch.nn.Module:
         """Move ``model``'s parameters to the chosen memory format (in place)."""
@@ -169,6 +176,14 @@ class StepRunner:
         rgb = batch["rgb"].contiguous(memory_format=self.memory_format)
         with torch.autocast(self.device_type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
             return net(rgb, batch["depth"]).float()
+
+    def step(self, net, batch: dict, loss_fn, optimizer) -> dict:
+        """One optimiser step on ``batch``; returns the loss parts (floats)."""
+        loss, parts = loss_fn(self.forward(net, batch), batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return parts
 
 
 def _train_epoch(model, loader, loss_fn, optimizer, device, config, rank, epoch, step_hook, runner) -> dict:
@@ -182,10 +197,7 @@ def _train_epoch(model, loader, loss_fn, optimizer, device, config, rank, epoch,
         if steps >= total:
             break
         batch = _to_device(batch, device)
-        loss, parts = loss_fn(runner.forward(model, batch), batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        parts = runner.step(model, batch, loss_fn, optimizer)
         steps += 1
         for k, v in parts.items():
             sums[k] = sums.get(k, 0.0) + v
@@ -273,7 +285,7 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     train_set, eval_set = _datasets(config)
-    runner = StepRunner(config, device)
+    runner = StepRunner.from_config(config, device)
     model = runner.prepare(DFNet(**config.model, init=config.init).to(device))
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.MultiStepLR(optimizer, list(config.milestones), config.gamma)
