@@ -36,6 +36,11 @@ _ONEDNN_NATIVE_BF16_ISAS = ("ALL", "AVX512_CORE_BF16", "AVX512_CORE_FP16", "AVX5
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
+def _masks_bf16(onednn_isa: str) -> bool:
+    """Whether a ``ONEDNN_MAX_CPU_ISA`` value ("" = unset) keeps oneDNN below hardware bf16."""
+    return bool(onednn_isa) and onednn_isa.upper() not in _ONEDNN_NATIVE_BF16_ISAS
+
+
 class UnsupportedPrecisionError(RuntimeError):
     """A precision was asked for explicitly that this CPU cannot run."""
 
@@ -69,7 +74,7 @@ class CpuFeatures:
         """Human-readable reason why bf16 is unavailable ("" if it is available natively)."""
         if self.bf16_native:
             return ""
-        if self.onednn_isa and self.onednn_isa.upper() not in _ONEDNN_NATIVE_BF16_ISAS:
+        if _masks_bf16(self.onednn_isa):
             return f"ONEDNN_MAX_CPU_ISA={self.onednn_isa} masks the CPU's bf16 instructions"
         if self.bf16:
             return ("this CPU has no AMX (amx_bf16) or AVX512_BF16 instructions; oneDNN would only "
@@ -133,10 +138,9 @@ def cpu_features() -> CpuFeatures:
     isa = os.environ.get("ONEDNN_MAX_CPU_ISA", os.environ.get("DNNL_MAX_CPU_ISA", "")).strip()
     bf16 = _probe(_bf16_ops)
     hardware = "amx_bf16" in flags or "avx512_bf16" in flags
-    unmasked = not isa or isa.upper() in _ONEDNN_NATIVE_BF16_ISAS
     aten = torch.backends.cpu.get_cpu_capability()
     return CpuFeatures(capability=aten, flags=flags, onednn_isa=isa, bf16=bf16,
-                       bf16_native=bf16 and hardware and unmasked and aten != "DEFAULT",
+                       bf16_native=bf16 and hardware and not _masks_bf16(isa) and aten != "DEFAULT",
                        fused_fp32=_probe(_fused_fp32_ops))
 
 
