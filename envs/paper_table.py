@@ -72,13 +72,44 @@ def _one(opts: TrialsOptions, engine: str, depth: str, progress: bool) -> PaperR
 
 
 def run_paper(opts: TrialsOptions, depths=PAPER_DEPTHS, oracle_engines=ORACLE_ENGINES,
-              progress: bool = True) -> list[PaperRow]:
+              progress: bool = True, workers: int = 1) -> list[PaperRow]:
     """Every depth source on ``opts.engine`` and the oracle on each of ``oracle_engines``, all on
-    the experiment seeds of ``opts.seed`` (identical scenes)."""
-    rows = [_one(opts, opts.engine, d, progress) for d in depths]
+    the experiment seeds of ``opts.seed`` (identical scenes).
+
+    ``workers`` > 1 runs the rows in that many processes (:func:`in_processes`; each row builds its
+    scenes from the seeds, so the records are those of one row after another), without progress bars.
+    """
+    jobs = [(opts.engine, d) for d in depths]
     if "gt" in depths:
-        rows += [_one(opts, e, "gt", progress) for e in oracle_engines if e != opts.engine]
-    return rows
+        jobs += [(e, "gt") for e in oracle_engines if e != opts.engine]
+    # a DFNet row makes about twice the attempts of the others: started first, the workers end together
+    order = sorted(range(len(jobs)), key=lambda i: jobs[i][1] != "dfnet")
+    show = progress and workers <= 1
+    rows = in_processes(_one, [(opts, *jobs[i], show) for i in order], workers)
+    return [rows[order.index(i)] for i in range(len(jobs))]
+
+
+def in_processes(fn, jobs: list[tuple], workers: int) -> list:
+    """``[fn(*args) for args in jobs]``, in ``workers`` spawned processes when ``workers`` > 1.
+
+    Jobs are started in list order and each process runs one torch thread, so that the processes
+    share the cores instead of oversubscribing them. Spawned, not forked: EGL contexts, Mitsuba's
+    JIT and OpenMP pools do not survive a fork.
+    """
+    if workers <= 1 or len(jobs) <= 1:
+        return [fn(*args) for args in jobs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context, initializer=_one_torch_thread) as pool:
+        return [f.result() for f in [pool.submit(fn, *args) for args in jobs]]
+
+
+def _one_torch_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
 
 
 def _pct(x) -> str:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.backends import backend_from_options
+from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from envs.attempt_strips import save_attempt_strip
 from grasping.pipeline import DEPTH_SOURCES, DETECTORS, GraspPipeline, PipelineConfig
 from grasping.grasp_group import Grasp
@@ -48,7 +48,7 @@ class TrialsOptions:
     engine: str = "mujoco"
     camera: str = "d435"
     quality: str = "preview"
-    image_size: tuple = (320, 180)
+    image_size: tuple = SIM_IMAGE_SIZE
     split: str = "test"
     objects_dir: str | None = None
     mesh_scale: float | None = None

@@ -11,7 +11,7 @@ from gymnasium import spaces
 from grasping.grasp_group import Grasp
 from grasping.robot_model import GRASP_HEIGHT_M
 from envs.action_check import check_action
-from envs.backends import backend_from_options
+from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from grasping.execute import GraspOutcome
 from grasping.trials import AttemptResult, ProtocolState, TrialConfig
 
@@ -93,7 +93,7 @@ class TransparentGraspEnv(gym.Env):
 
     def __init__(self, *, backend: str = "sim", camera: str = "d435", scene_type: str = "cluttered",
                  split: str = "test", engine: str = "mujoco", quality: str = "preview",
-                 image_size=(320, 180), num_objects=None, object_names=None, opaque: bool = False,
+                 image_size=SIM_IMAGE_SIZE, num_objects=None, object_names=None, opaque: bool = False,
                  objects_dir=None, include_ground_truth: bool = False, max_steps: int = 24,
                  max_failures: int = 3, action_frame: str = "camera", real_config=None,
                  execute: bool = False, render_mode: str | None = None):

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 OUT = REPO / "runs" / "demo"
 DEMO_ARGS = ["--experiments", "1", "--num-objects", "4", "--depth", "raw,inpaint,dfnet,gt", "--camera", "d435",
-             "--quality", "preview", "--image-size", "320x180", "--seed", "0",
+             "--quality", "preview", "--seed", "0",
              "--json", str(OUT / "trials.json"), "--csv", str(OUT / "trials.csv"), "--strip", str(OUT / "strip")]
 
 EXPLANATION = """\

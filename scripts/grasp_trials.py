@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from transcg.cli import cli_errors, image_size
+from envs.backends import SIM_IMAGE_SIZE
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -63,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", default="d435", choices=("d435", "l515", "ideal"),
                    help="sensor model: D435-like active stereo, L515-like ToF, or ideal (exact depth)")
     p.add_argument("--quality", default="preview", choices=("preview", "default"), help="render quality")
-    p.add_argument("--image-size", type=image_size, default=(320, 180), help="camera image WxH (default 320x180)")
+    p.add_argument("--image-size", type=image_size, default=SIM_IMAGE_SIZE,
+                   help="simulated camera image WxH (default %dx%d)" % SIM_IMAGE_SIZE)
     p.add_argument("--split", default="test", choices=("train", "test"), help="object set (default test)")
     p.add_argument("--objects-dir", help="folder of your own meshes (OBJ/STL/PLY) to use as the objects, with "
                    "optional objects.yaml / <mesh>.yaml options (docs/objects.md#your-own-meshes)")
@@ -87,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "raw, inpaint, dfnet and gt on identical scenes (and gt on pybullet); writes --out-dir")
     p.add_argument("--per-object", action="store_true", help="each of the 12 test objects alone, grasped "
                    "from ground-truth depth in 3 scenes, on mujoco and pybullet; writes --out-dir/oracle_per_object.md")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="--paper / --per-object: rows (engines) run in this many processes (default: "
+                   "2, or 1 on a 1-core machine; the results do not depend on it)")
     p.add_argument("--out-dir", default=str(Path(__file__).resolve().parents[1] / "docs"),
                    help="where --paper writes table_v_sim.md/.png/.json (default docs/)")
     return p
@@ -113,6 +118,8 @@ def main(argv=None) -> dict:
     from grasping.trials import format_table_v, results_dict, write_csv, write_json
 
     args = build_parser().parse_args(argv)
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.paper:
         return paper_main(args)
     if args.per_object:
@@ -139,11 +146,14 @@ def main(argv=None) -> dict:
 
 def per_object_main(args) -> dict:
     """``--per-object``: the oracle on each test object alone, both engines; writes the table."""
-    from envs.paper_table import per_object_markdown, per_object_oracle
+    from envs.paper_table import in_processes, per_object_markdown, per_object_oracle
     from transcg.io import atomic_write_text
 
     start = time.perf_counter()
-    results = {e: per_object_oracle(e, progress=not args.no_progress) for e in ("mujoco", "pybullet")}
+    engines = ("mujoco", "pybullet")
+    show = not args.no_progress and args.workers <= 1
+    results = dict(zip(engines, in_processes(per_object_oracle, [(e, 3, 1000, None, show) for e in engines],
+                                             args.workers)))
     wall = round(time.perf_counter() - start, 1)
     table = per_object_markdown(results)
     out = Path(args.out_dir)
@@ -165,7 +175,7 @@ def paper_main(args) -> dict:
                          dfnet_weights=args.dfnet_weights, detector=args.detector,
                          detector_weights=args.detector_weights)
     start = time.perf_counter()
-    rows = run_paper(opts, progress=not args.no_progress)
+    rows = run_paper(opts, progress=not args.no_progress, workers=args.workers)
     wall = round(time.perf_counter() - start, 1)
     for r in rows:
         if r.skipped:

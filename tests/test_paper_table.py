@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from envs.paper_table import PaperRow, bar_chart_png, markdown_table, paper_options, run_paper, runs_of
 from grasping.execute import GraspOutcome
@@ -94,3 +95,26 @@ def test_paper_outputs_are_written_with_the_command(tmp_path):
     data = json.loads(paths["json"].read_text())
     assert set(data["runs"]) == {"gt/mujoco", "raw/mujoco"} and "dfnet/mujoco" in data["config"]["skipped"]
     assert paths["png"].stat().st_size > 1000
+
+
+def test_in_processes_keeps_the_job_order():
+    import operator
+
+    from envs.paper_table import in_processes
+
+    jobs = [(i, 10 * i) for i in range(5)]
+    assert in_processes(operator.add, jobs, workers=2) == [11 * i for i in range(5)]
+    assert in_processes(operator.add, jobs, workers=1) == [11 * i for i in range(5)]
+
+
+@pytest.mark.slow
+def test_rows_in_two_processes_match_one_after_another():
+    opts = paper_options(experiments=1, num_objects=2, camera="ideal", quality="preview", image_size=(320, 180))
+    serial = run_paper(opts, depths=("raw", "gt"), oracle_engines=("mujoco",), progress=False)
+    parallel = run_paper(opts, depths=("raw", "gt"), oracle_engines=("mujoco",), workers=2)
+
+    def attempts(rows):
+        return [[(a.kind, round(a.width_m, 6)) for e in r.experiments for a in e.attempts] for r in rows]
+
+    assert [r.depth for r in parallel] == ["raw", "gt"]
+    assert attempts(parallel) == attempts(serial) and attempts(serial)[0]

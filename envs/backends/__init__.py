@@ -8,6 +8,12 @@ from __future__ import annotations
 
 BACKENDS = ("sim", "real")
 
+#: The simulated cell camera's image (width, height), 16:9 like TransCG's 1280×720. At the 0.70 m
+#: view a small object needs this many pixels: at 320×180 the oracle grasped the PP cup alone 1 of
+#: 3 times and cleared 36 of 38 attempts in the paper run; at 640×360, 3 of 3 and 36 of 36
+#: (docs/trials.md). The D435-like sensor's IR is 640×360 either way.
+SIM_IMAGE_SIZE = (640, 360)
+
 
 def make_backend(name: str, config):
     """Build the backend ``name`` from its config (``SimBackendConfig`` or ``RealBackendConfig``)."""

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from envs.backends import SIM_IMAGE_SIZE
 from grasping.execute import ExecuteConfig, GraspOutcome, execute_grasp, place_at, tcp_goal
 from grasping.grasp_group import Grasp
 from grasping.trials import AttemptResult
@@ -42,7 +43,7 @@ class SimBackendConfig:
             depth, no sensor model; cheapest): the dataset generator's sensors
             (:meth:`capture_config`).
         quality: Mitsuba preset of the RGB (``preview`` 8 spp, ``default`` 12 spp).
-        image_size: (width, height) of the camera images (16:9 like TransCG's 1280×720).
+        image_size: (width, height) of the camera images (``envs.backends.SIM_IMAGE_SIZE``).
         scene_type, split: as ``sim.scene.make_scene`` (train or test objects).
         num_objects: ``None`` = a dataset-like random scene of ``scene_type``; an int or an
             inclusive (lo, hi) range = that many targets drawn from the split (or objects_dir).
@@ -65,7 +66,7 @@ class SimBackendConfig:
     engine: str = "mujoco"
     camera: str = "d435"
     quality: str = "preview"
-    image_size: tuple = (320, 180)
+    image_size: tuple = SIM_IMAGE_SIZE
     scene_type: str = "cluttered"
     split: str = "test"
     num_objects: int | tuple | None = None
