@@ -8,8 +8,8 @@ export PYOPENGL_PLATFORM ?= egl
 
 # The fast-path tests again with oneDNN and ATen restricted to AVX2 (an AMD EPYC or older Intel):
 # on an AVX-512/AMX machine this exercises the fp32 fallbacks that such CPUs take.
-ISA_TESTS := tests/test_cpu.py tests/test_model.py tests/test_infer.py tests/test_fast_winograd.py tests/test_pointnet.py \
-             tests/test_detector.py tests/test_train.py
+ISA_TESTS := tests/test_cpu.py tests/test_model.py tests/test_infer.py tests/test_fast_winograd.py tests/test_int8.py \
+             tests/test_pointnet.py tests/test_detector.py tests/test_train.py
 RAY_STAMP := $(VENV)/.installed-ray
 
 .PHONY: setup lint test test-avx2 test-all demo clean

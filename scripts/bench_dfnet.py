@@ -3,14 +3,18 @@
 
     python scripts/bench_dfnet.py                     # fit a few steps on synthetic frames, then time
     python scripts/bench_dfnet.py --weights runs/dfnet/best.safetensors --threads 2 --compile
+    python scripts/bench_dfnet.py --weights transcg/weights/dfnet.safetensors --data-root data/sim-s48  # metrics on test frames
     python scripts/bench_dfnet.py --train [--data data/sim-small]   # training-step options instead
 
 For each configuration (fp32 eager; fp32 channels-last with BatchNorm folded; fp32 with NNPACK's
-Winograd 3×3 convolutions = "auto" on AVX2-only CPUs; bf16 autocast; bf16 channels-last folded =
-"auto" on AMX CPUs; optionally torch.compile) it prints the median ms per frame (all configurations
-timed in alternating rounds, so that their ratios come from the same stretch of a shared machine), the metrics on the same synthetic frames and their largest relative difference
-from fp32, and the achieved GFLOP/s against this machine's own matmul GFLOP/s measured in the same
-run. "CPU ms" is the process CPU time per frame (on 1 thread: about the idle-machine wall time).
+Winograd 3×3 convolutions; int8 through torch's oneDNN quantized engine = "auto" on CPUs without
+native bf16 for weights with an int8 calibration (``transcg.int8``; other weights are calibrated
+here on synthetic frames); bf16 autocast; bf16 channels-last folded = "auto" on AMX CPUs;
+optionally torch.compile) it prints the median ms per frame (all configurations timed in
+alternating rounds, so that their ratios come from the same stretch of a shared machine), the
+metrics on the same frames (synthetic, or ``--frames`` test-split frames of ``--data-root`` spread
+over the split) and their largest relative difference from fp32, and the achieved GFLOP/s against
+this machine's own fp32/bf16 matmul GFLOP/s measured in the same run (int8 rows: against fp32's). "CPU ms" is the process CPU time per frame (on 1 thread: about the idle-machine wall time).
 The last line is one JSON object; ``ms_per_frame`` is the fastest configuration whose metrics
 match fp32 within 1 %, ``dfnet_path`` what ``precision="auto"`` runs here
 (:func:`transcg.cpu.resolve_conv_path`). bf16 configurations run only where this CPU has native bf16 (see
@@ -38,16 +42,17 @@ from transcg.benchmark import (count_flops, interleaved_timings_ms, loading_rate
 from transcg.cpu import cpu_features, resolve_conv_path, resolve_precision
 from transcg.evaluate import model_size_mb, peak_rss_mb
 from transcg.fast_inference import build_inference_model
+from transcg.int8 import calibrate, find_calibration, synthetic_frames
 from transcg.model import DFNet, count_parameters, load_dfnet
 from transcg.cli import cli_errors
 
 
 #: The configuration that ``precision="auto"`` builds, by :func:`transcg.cpu.resolve_conv_path`'s path.
-AUTO_CONFIG = {"bf16": "bf16 cl+fold", "winograd": "fp32 winograd", "fp32": "fp32 cl+fold"}
+AUTO_CONFIG = {"bf16": "bf16 cl+fold", "int8": "int8", "winograd": "fp32 winograd", "fp32": "fp32 cl+fold"}
 
 
-def configurations(model: DFNet, compile: bool) -> dict:
-    """name -> (predict(rgb, depth), dtype whose matmul roofline applies)."""
+def configurations(model: DFNet, compile: bool, int8_calibration=None) -> dict:
+    """name -> (predict(rgb, depth), dtype whose matmul roofline applies; fp32's for int8)."""
     def autocast(rgb, depth):
         with torch.autocast("cpu", dtype=torch.bfloat16):
             return model(rgb, depth).float()
@@ -58,6 +63,8 @@ def configurations(model: DFNet, compile: bool) -> dict:
     }
     if cpu_features().nnpack:
         configs["fp32 winograd"] = (build_inference_model(model, "winograd"), torch.float32)
+    if cpu_features().int8:
+        configs["int8"] = (build_inference_model(model, "int8", int8_calibration=int8_calibration), torch.float32)
     if cpu_features().bf16_native:
         configs["bf16 autocast"] = (autocast, torch.bfloat16)
         configs["bf16 cl+fold"] = (build_inference_model(model, "bf16"), torch.bfloat16)
@@ -71,7 +78,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", type=Path, help="trained weights; default: fit a fresh DFNet for --fit-steps")
     p.add_argument("--fit-steps", type=int, default=80)
-    p.add_argument("--frames", type=int, default=6, help="synthetic 320×240 frames for the metrics")
+    p.add_argument("--frames", type=int, default=6, help="320×240 frames for the metrics")
+    p.add_argument("--data-root", type=Path, help="metrics on --frames test-split frames of this dataset, not synthetic")
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--compile", action="store_true", help="also time torch.compile (about a minute to build)")
@@ -91,12 +99,18 @@ def main(argv=None) -> None:
         print(f"fitted {args.fit_steps} steps on synthetic 96×72 frames: loss {losses[0]:.4f} -> {losses[-1]:.4f}")
     torch.set_num_threads(args.threads)
     model.eval()
-    batch = synthetic_batch(args.frames, 320, 240, seed=args.seed + 10_000)
+    # int8 scales: the weights' own (real frames), else measured here on synthetic frames (not the metric frames)
+    calibration = find_calibration(model, args.weights)
+    int8_source = "weights" if calibration is not None else "synthetic frames"
+    if calibration is None and cpu_features().int8:
+        calibration = calibrate(model, synthetic_frames(4, seed=args.seed + 20_000))
+    batch = (test_frames(args.data_root, args.frames) if args.data_root
+             else synthetic_batch(args.frames, 320, 240, seed=args.seed + 10_000))
     rgb1, depth1 = batch["rgb"][:1], batch["depth"][:1]
     gflop = count_flops(model, rgb1, depth1) / 1e9
     roof = {torch.float32: matmul_gflops(torch.float32)}
     roof[torch.bfloat16] = matmul_gflops(torch.bfloat16) if cpu_features().bf16_native else None
-    configs = configurations(model, args.compile)
+    configs = configurations(model, args.compile, calibration)
     results = {name: metrics_of(predict, batch) for name, (predict, _) in configs.items()}  # also warms up
     reference, ref_pred = results["fp32 eager"]
     with torch.inference_mode():
@@ -111,7 +125,8 @@ def main(argv=None) -> None:
                       "rel_diff": max_relative_metric_diff(metrics, reference),
                       "max_abs_diff_mm": float((pred - ref_pred).abs().max()) * 1000,
                       "p99_abs_diff_mm": float((pred - ref_pred).abs().flatten().quantile(0.99)) * 1000,
-                      "gflops_s": gflop / (ms / 1000), "roofline": roof[dtype], "dtype": str(dtype).split(".")[-1]}
+                      "gflops_s": gflop / (ms / 1000), "roofline": roof[dtype],
+                      "dtype": "int8" if name == "int8" else str(dtype).split(".")[-1]}
     print_table(rows, gflop, roof, args.threads)
     matching = {k: r for k, r in rows.items() if r["rel_diff"] <= 0.01}
     best = min(matching, key=lambda k: matching[k]["ms"])
@@ -128,8 +143,23 @@ def main(argv=None) -> None:
         "achieved_ratio": round(rows[best]["gflops_s"] / rows[best]["roofline"], 3),
         "params": count_parameters(model), "size_mb": round(model_size_mb(model), 3),
         "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, **cpu_features().to_dict(),
-        "dfnet_path": AUTO_CONFIG[resolve_conv_path("auto")], "load_avg_1min": round(os.getloadavg()[0], 2),
+        "dfnet_path": AUTO_CONFIG[resolve_conv_path("auto", int8_calibrated=int8_source == "weights")],
+        "int8_scales_from": int8_source, "metric_frames": str(args.data_root or "synthetic"),
+        "load_avg_1min": round(os.getloadavg()[0], 2),
     }))
+
+
+def test_frames(root: Path, count: int) -> dict:
+    """``count`` test-split samples spread over the split, as a batch dict like :func:`synthetic_batch`'s
+    (``mask``: transparent ∩ valid ground truth, the pixels the metrics use)."""
+    from transcg.training_data import TransCGDataset
+
+    dataset = TransCGDataset(root, "test", augment=False)
+    picked = [round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(min(count, len(dataset)))]
+    samples = [dataset[i] for i in picked]
+    return {"rgb": torch.stack([s["rgb"] for s in samples]), "depth": torch.stack([s["depth"] for s in samples]),
+            "depth_gt": torch.stack([s["depth_gt"] for s in samples]),
+            "mask": torch.stack([s["initial_loss_mask"] for s in samples])}
 
 
 def bench_training(args) -> None:

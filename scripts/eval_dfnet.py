@@ -29,10 +29,11 @@ import torch
 
 from grasping.pipeline import inpaint_depth
 from transcg.convention import InputConvention, read_convention
-from transcg.cpu import cpu_features, resolve_precision
+from transcg.cpu import cpu_features, resolve_conv_path
 from transcg.evaluate import (TABLE_HEADER, EvalConfig, error_map_collector, error_map_figure, error_map_writer,
                               evaluate_model, evaluate_predictor, table_row)
 from transcg.infer import default_weights_path
+from transcg.int8 import find_calibration
 from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES
 from transcg.model import load_dfnet
@@ -66,7 +67,8 @@ def main(argv=None) -> None:
     p.add_argument("--scene-types", nargs="+", default=None, choices=("isolated", "cluttered"))
     p.add_argument("--image-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
     p.add_argument("--max-samples", type=int, default=None)
-    p.add_argument("--precision", default="auto", choices=("fp32", "bf16", "auto"))
+    p.add_argument("--precision", default="auto", choices=("fp32", "bf16", "int8", "winograd", "auto"),
+                   help="DFNet's inference path (transcg.fast_inference); int8 uses the scales beside the weights")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--error-maps", type=Path, default=None, help="folder for Fig.5-like DFNet PNG strips")
@@ -83,11 +85,13 @@ def main(argv=None) -> None:
                         val_fraction=args.val_fraction)
     weights = args.official_checkpoint or args.weights or default_weights_path()
     model, convention = _load(args) if "dfnet" in args.methods else (None, None)
+    # int8 scales from beside the weights (or the packaged weights'); official weights have none
+    calibration = find_calibration(model, weights) if model is not None and not args.official_checkpoint else None
     names = dict(NAMES, dfnet="DFNet (official)" if convention and convention.official else "DFNet")
     results = {}
     for method in args.methods:
-        results[method] = _evaluate(method, args, config, model, convention)
-    precision = resolve_precision(args.precision, args.device)
+        results[method] = _evaluate(method, args, config, model, convention, calibration)
+    precision = resolve_conv_path(args.precision, args.device, int8_calibrated=calibration is not None)
     groups = list(next(iter(results.values())))
     width = max(12, *(len(names[m]) for m in args.methods))
     for group in groups:
@@ -111,7 +115,7 @@ def _load(args):
     return load_dfnet(weights), read_convention(weights)
 
 
-def _evaluate(method: str, args, config: EvalConfig, model, convention: InputConvention) -> dict:
+def _evaluate(method: str, args, config: EvalConfig, model, convention: InputConvention, calibration=None) -> dict:
     if method != "dfnet":
         return evaluate_predictor(_raw if method == "raw" else _inpaint, config)
     hooks = [error_map_writer(args.error_maps, args.num)] if args.error_maps else []
@@ -123,7 +127,7 @@ def _evaluate(method: str, args, config: EvalConfig, model, convention: InputCon
         for h in hooks:
             h(i, sample, pred)
 
-    groups = evaluate_model(model, config, hook, convention)
+    groups = evaluate_model(model, config, hook, convention, int8_calibration=calibration)
     if args.figure:
         atomic_write_png(args.figure, error_map_figure([strips[i] for i in sorted(strips)]))
     return groups

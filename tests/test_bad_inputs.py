@@ -353,6 +353,8 @@ def _a_file(tmp_path):
 
 SCRIPT_ROWS = {
     "eval_dfnet: missing data root": ("eval_dfnet", lambda t: ["--data-root", str(t / "no_data")], "no_data"),
+    "calibrate_int8: missing data root": (
+        "calibrate_int8", lambda t: ["--data-root", str(t / "no_data"), "--out", str(t / "c.json")], "no_data"),
     "export_dfnet_sample: missing data root": (
         "export_dfnet_sample", lambda t: ["--data-root", str(t / "no_data"), "--out", str(t / "s.npz")], "no_data"),
     "train_dfnet: missing data root": (

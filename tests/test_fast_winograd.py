@@ -63,22 +63,23 @@ def _features(monkeypatch, **changes):
 
 
 def test_auto_picks_winograd_only_where_it_is_faster_and_bf16_is_not_native(monkeypatch):
-    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=True, winograd_faster=True)
+    # int8 is off here: where it runs and the weights are calibrated, auto prefers it (tests/test_int8.py)
+    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=True, winograd_faster=True, int8=False)
     assert resolve_conv_path("auto") == "winograd"
     assert resolve_conv_path("fp32") == "fp32"  # explicit fp32 stays the direct reference
-    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=True, winograd_faster=False)
+    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=True, winograd_faster=False, int8=False)
     assert resolve_conv_path("auto") == "fp32"
     _features(monkeypatch, bf16=True, bf16_native=True, nnpack=True, winograd_faster=True)
     assert resolve_conv_path("auto") == "bf16"
 
 
 def test_winograd_without_nnpack_is_a_clear_error_and_auto_falls_back(monkeypatch):
-    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=False, winograd_faster=False)
+    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=False, winograd_faster=False, int8=False)
     with pytest.raises(UnsupportedPrecisionError, match="NNPACK"):
         resolve_conv_path("winograd")
     assert resolve_conv_path("auto") == "fp32"
     with pytest.raises(ValueError, match="precision must be one of"):
-        resolve_conv_path("int8")
+        resolve_conv_path("int4")
 
 
 def test_winograd_is_never_picked_for_cuda_or_compile(monkeypatch):

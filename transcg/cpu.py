@@ -13,7 +13,10 @@ is emulated and slower than fp32. So every fast path in ``transcg`` and ``graspi
 - ``nnpack``: PyTorch has NNPACK and NNPACK supports this CPU (initialised);
   ``winograd_faster``: and oneDNN has no AVX-512 here, so NNPACK's AVX2 Winograd convolutions beat
   oneDNN's direct ones (measured with ``scripts/bench_dfnet.py``; with AVX-512 oneDNN has twice the
-  vector width and NNPACK none of it). :func:`resolve_conv_path` turns both into DFNet's path.
+  vector width and NNPACK none of it). :func:`resolve_conv_path` turns both into DFNet's path;
+- ``int8``: torch's FX quantisation and its oneDNN quantized engine run an int8 convolution here
+  (probed): DFNet's int8 path (:mod:`transcg.int8`), the fastest within 1 % of fp32 on CPUs without
+  native bf16.
 
 The answers are computed once per process. ``ONEDNN_MAX_CPU_ISA`` and ``ATEN_CPU_CAPABILITY``
 restrict a bigger CPU to a smaller instruction set (CI uses ``AVX2`` to test the fallbacks on a
@@ -23,6 +26,7 @@ Xeon); both are honoured because the probes run through the restricted libraries
 from __future__ import annotations
 
 import functools
+import importlib
 import os
 import warnings
 from dataclasses import dataclass
@@ -41,9 +45,10 @@ _ONEDNN_BELOW_AVX512_ISAS = ("SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2")
 
 #: Precision names every fast path accepts.
 PRECISIONS = ("auto", "fp32", "bf16")
-#: Convolution-network (DFNet) inference paths: bf16 oneDNN, fp32 with NNPACK's Winograd 3×3
-#: convolutions (:mod:`transcg.winograd`), fp32 oneDNN. ``resolve_conv_path`` also accepts "winograd".
-CONV_PATHS = ("bf16", "winograd", "fp32")
+#: Convolution-network (DFNet) inference paths: bf16 oneDNN, int8 oneDNN (:mod:`transcg.int8`), fp32
+#: with NNPACK's Winograd 3×3 convolutions (:mod:`transcg.winograd`), fp32 oneDNN. ``resolve_conv_path``
+#: also accepts "int8" and "winograd" as precisions.
+CONV_PATHS = ("bf16", "int8", "winograd", "fp32")
 
 
 def _masks_bf16(onednn_isa: str) -> bool:
@@ -69,6 +74,8 @@ class CpuFeatures:
         fused_fp32: oneDNN fused conv+ReLU and Linear+ReLU run in fp32 (probe).
         nnpack: PyTorch has NNPACK and it initialises on this CPU (AVX2 + FMA).
         winograd_faster: ``nnpack`` and oneDNN limited to AVX2 or less (CPU or environment).
+        int8: torch's FX quantisation and its "onednn" quantized engine run an int8 conv (probe).
+        int8_missing: why ``int8`` is False ("" when it is True).
     """
 
     capability: str
@@ -79,6 +86,8 @@ class CpuFeatures:
     fused_fp32: bool
     nnpack: bool = False
     winograd_faster: bool = False
+    int8: bool = False
+    int8_missing: str = ""
 
     @property
     def amx(self) -> bool:
@@ -101,7 +110,7 @@ class CpuFeatures:
         """JSON-ready summary (benches print it)."""
         return {"cpu_capability": self.capability, "bf16": self.bf16, "bf16_native": self.bf16_native,
                 "amx": self.amx, "fused_fp32": self.fused_fp32, "nnpack": self.nnpack,
-                "winograd_faster": self.winograd_faster, "onednn_max_cpu_isa": self.onednn_isa}
+                "winograd_faster": self.winograd_faster, "int8": self.int8, "onednn_max_cpu_isa": self.onednn_isa}
 
 
 _FLAGS_OF_INTEREST = ("avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512_bf16",
@@ -154,6 +163,28 @@ def _nnpack_conv() -> None:
         raise RuntimeError("PyTorch was built without NNPACK, or NNPACK does not support this CPU")
 
 
+def _int8_conv() -> str:
+    """"" if torch's FX quantisation and oneDNN int8 convolution run here, else what is missing."""
+    engines = torch.backends.quantized.supported_engines
+    if "onednn" not in engines:
+        return f"PyTorch has no oneDNN quantized engine here (engines: {', '.join(engines)})"
+    before = torch.backends.quantized.engine
+    try:
+        importlib.import_module("torch.ao.quantization.quantize_fx")  # the int8 path is built with it
+        from torch.ao.nn.quantized import Conv2d
+
+        torch.backends.quantized.engine = "onednn"
+        with warnings.catch_warnings(), torch.inference_mode():
+            warnings.simplefilter("ignore")  # torch.ao announces its deprecation
+            conv = Conv2d(4, 4, 3, padding=1)  # packs its int8 weights for oneDNN
+            conv(torch.quantize_per_tensor(torch.ones(1, 4, 6, 6), 0.1, 0, torch.quint8))
+        return ""
+    except (ImportError, RuntimeError, NotImplementedError) as err:
+        return f"oneDNN int8 convolution failed here: {str(err).splitlines()[0] if str(err) else type(err).__name__}"
+    finally:
+        torch.backends.quantized.engine = before
+
+
 def _onednn_has_avx512(flags: tuple[str, ...], onednn_isa: str) -> bool:
     return "avx512f" in flags and onednn_isa.upper() not in _ONEDNN_BELOW_AVX512_ISAS
 
@@ -167,10 +198,12 @@ def cpu_features() -> CpuFeatures:
     hardware = "amx_bf16" in flags or "avx512_bf16" in flags
     aten = torch.backends.cpu.get_cpu_capability()
     nnpack = _probe(_nnpack_conv)
+    int8_missing = _int8_conv()
     return CpuFeatures(capability=aten, flags=flags, onednn_isa=isa, bf16=bf16,
                        bf16_native=bf16 and hardware and not _masks_bf16(isa) and aten != "DEFAULT",
                        fused_fp32=_probe(_fused_fp32_ops), nnpack=nnpack,
-                       winograd_faster=nnpack and not _onednn_has_avx512(flags, isa))
+                       winograd_faster=nnpack and not _onednn_has_avx512(flags, isa),
+                       int8=not int8_missing, int8_missing=int8_missing)
 
 
 def fused_ops_run(dtype: torch.dtype) -> bool:
@@ -214,22 +247,25 @@ def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str
     return "bf16" if torch.cuda.get_device_capability(device)[0] >= 8 else "fp32"
 
 
-def resolve_conv_path(precision: str, device: str | torch.device = "cpu", compile: bool = False) -> str:
+def resolve_conv_path(precision: str, device: str | torch.device = "cpu", compile: bool = False,
+                      int8_calibrated: bool = True) -> str:
     """The DFNet inference path (one of :data:`CONV_PATHS`) for ``precision`` on ``device``.
 
-    ``precision`` is one of :data:`PRECISIONS` or ``"winograd"``. On a CPU ``"auto"`` is the fastest
-    path whose metrics stay within 1 % of fp32: "bf16" where bf16 is native, else "winograd" where
-    NNPACK beats oneDNN (AVX2-only CPUs), else "fp32". ``"fp32"`` is the direct-convolution reference.
-    ``compile``: the network is for ``torch.compile``, which does not trace NNPACK, so "auto" does
-    not pick winograd.
+    ``precision`` is one of :data:`PRECISIONS`, ``"int8"`` or ``"winograd"``. On a CPU ``"auto"`` is
+    the fastest path whose metrics stay within 1 % of fp32: "bf16" where bf16 is native, else
+    "int8" where oneDNN int8 runs and the weights have an int8 calibration (``int8_calibrated``;
+    :func:`transcg.int8.find_calibration`), else "winograd" where NNPACK beats oneDNN (AVX2-only
+    CPUs), else "fp32". ``"fp32"`` is the direct-convolution reference. ``compile``: the network is
+    for ``torch.compile``, which traces neither NNPACK nor the quantized graph, so "auto" picks
+    neither int8 nor winograd.
 
     Raises:
-        ValueError: an unknown precision name, or "winograd" with ``compile``.
-        UnsupportedPrecisionError: "bf16" or "winograd" asked for where it cannot run.
+        ValueError: an unknown precision name, or "int8"/"winograd" with ``compile``.
+        UnsupportedPrecisionError: "bf16", "int8" or "winograd" asked for where it cannot run.
     """
     device = torch.device(device)
-    if precision == "winograd" and compile:
-        raise ValueError("precision='winograd' runs NNPACK kernels that torch.compile does not trace; "
+    if precision in ("winograd", "int8") and compile:
+        raise ValueError(f"precision={precision!r} runs kernels that torch.compile does not trace; "
                          "use compile=False or precision='fp32'")
     if precision == "winograd":
         features = cpu_features()
@@ -238,8 +274,17 @@ def resolve_conv_path(precision: str, device: str | torch.device = "cpu", compil
                 f"precision='winograd' needs PyTorch's NNPACK on a CPU (device {device}, NNPACK runs here: "
                 f"{features.nnpack}). Use precision='auto' or 'fp32'.")
         return "winograd"
+    if precision == "int8":
+        features = cpu_features()
+        if device.type != "cpu" or not features.int8:
+            raise UnsupportedPrecisionError(
+                f"precision='int8' needs torch's oneDNN int8 convolutions on a CPU (device {device}"
+                f"{'; ' + features.int8_missing if features.int8_missing else ''}). Use precision='auto' or 'fp32'.")
+        return "int8"
     resolved = resolve_precision(precision, device)
-    if precision == "auto" and resolved == "fp32" and device.type == "cpu" and not compile \
-            and cpu_features().winograd_faster:
-        return "winograd"
-    return resolved
+    if precision != "auto" or resolved != "fp32" or device.type != "cpu" or compile:
+        return resolved
+    features = cpu_features()
+    if features.int8 and int8_calibrated:
+        return "int8"
+    return "winograd" if features.winograd_faster else "fp32"

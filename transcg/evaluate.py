@@ -110,15 +110,17 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
     return results
 
 
-def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convention: InputConvention | None = None):
+def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convention: InputConvention | None = None,
+                    int8_calibration=None):
     """``predict`` for :func:`evaluate_predictor` from a DFNet (inference path at ``precision``).
 
     ``convention`` (:mod:`transcg.convention`; None = ours) is the weights' input convention: for
     ``"official"`` weights every image's depth (already at the working size and range-filtered by
     the dataset) gets the official normalisation and the output is mapped back to metres.
+    ``int8_calibration``: the int8 path's scales (:mod:`transcg.int8`; None: the packaged weights').
     """
     device = torch.device(device)
-    net = build_inference_model(model, precision, device)
+    net = build_inference_model(model, precision, device, int8_calibration=int8_calibration)
     official = convention is not None and convention.official
 
     def predict(rgb, depth):
@@ -136,14 +138,15 @@ def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convent
 
 
 def evaluate_model(model: DFNet, config: EvalConfig, on_sample=None,
-                   convention: InputConvention | None = None) -> dict[str, dict]:
+                   convention: InputConvention | None = None, int8_calibration=None) -> dict[str, dict]:
     """:func:`evaluate_predictor` for a DFNet (inference path at ``config.precision``, input
-    ``convention``), each group's result also holding peak memory (``peak_mb``, with
-    ``peak_memory_kind``), ``size_mb`` and ``params``."""
+    ``convention``, ``int8_calibration`` as for :func:`dfnet_predictor`), each group's result also
+    holding peak memory (``peak_mb``, with ``peak_memory_kind``), ``size_mb`` and ``params``."""
     device = torch.device(config.device)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    groups = evaluate_predictor(dfnet_predictor(model, config.precision, device, convention), config, on_sample)
+    predict = dfnet_predictor(model, config.precision, device, convention, int8_calibration)
+    groups = evaluate_predictor(predict, config, on_sample)
     extras = {
         "peak_mb": (torch.cuda.max_memory_allocated(device) / 1e6 if device.type == "cuda" else peak_rss_mb()),
         "peak_memory_kind": "cuda_allocated" if device.type == "cuda" else "process_rss",

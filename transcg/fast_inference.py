@@ -6,10 +6,12 @@ metres). The maths is unchanged; only the arithmetic precision and memory layout
 metrics must match fp32 (``scripts/bench_dfnet.py`` checks that they do within 1 %).
 
 Precisions: ``"fp32"`` (reference), ``"bf16"`` (bf16 weights and activations; fast on CPUs with
-AMX and on recent GPUs), ``"winograd"`` (fp32 with NNPACK's Winograd 3×3 convolutions, NCHW: the
-fast path on AVX2-only CPUs, :mod:`transcg.winograd`), ``"auto"`` (bf16 where the hardware has
-native bf16 arithmetic: a CPU with AMX or AVX512_BF16 or a CUDA GPU with compute capability >= 8;
-else winograd on a CPU where it beats oneDNN; else fp32; :func:`transcg.cpu.resolve_conv_path`).
+AMX and on recent GPUs), ``"int8"`` (int8 weights and activations through torch's oneDNN quantized
+engine, :mod:`transcg.int8`: the fast path on CPUs without native bf16), ``"winograd"`` (fp32 with
+NNPACK's Winograd 3×3 convolutions, NCHW, :mod:`transcg.winograd`), ``"auto"`` (bf16 where the
+hardware has native bf16 arithmetic: a CPU with AMX or AVX512_BF16 or a CUDA GPU with compute
+capability >= 8; else int8 on a CPU where it runs and the weights have an int8 calibration; else
+winograd on a CPU where it beats oneDNN; else fp32; :func:`transcg.cpu.resolve_conv_path`).
 On CPUs without oneDNN's fused ops (or without bf16) the same modules run plain ops.
 """
 
@@ -21,6 +23,7 @@ import torch
 from torch import nn
 
 from transcg.cpu import fused_ops_run, resolve_conv_path
+from transcg.int8 import Int8Calibration, build_int8_dfnet, find_calibration
 from transcg.model import DFNet
 from transcg.winograd import WinogradDFNet
 
@@ -159,16 +162,23 @@ class InferenceDFNet(nn.Module):
 
 
 def build_inference_model(
-    model: DFNet, precision: str = "auto", device: str | torch.device = "cpu", compile: bool = False
+    model: DFNet, precision: str = "auto", device: str | torch.device = "cpu", compile: bool = False,
+    int8_calibration: Int8Calibration | None = None,
 ) -> nn.Module:
     """An inference module for ``model`` on ``device`` at ``precision`` (see module docstring).
 
     ``compile=True`` wraps it in ``torch.compile`` (inductor; needs a C++ compiler on CPU, and the
     first call takes about a minute on 2 cores); it compiles the oneDNN network, so with it "auto"
-    never picks winograd. The module's ``dtype`` is float32 or bfloat16.
+    never picks int8 or winograd. ``int8_calibration``: the int8 path's activation scales; None:
+    :func:`transcg.int8.find_calibration` (the packaged weights have one), and "auto" picks int8
+    only when there is one. The module's ``dtype`` is float32 or bfloat16.
     """
     device = torch.device(device)
-    path = resolve_conv_path(precision, device, compile)
+    if int8_calibration is None and precision == "auto" and resolve_conv_path(precision, device, compile) == "int8":
+        int8_calibration = find_calibration(model)
+    path = resolve_conv_path(precision, device, compile, int8_calibrated=int8_calibration is not None)
+    if path == "int8":
+        return build_int8_dfnet(model, int8_calibration)
     if path == "winograd":
         return WinogradDFNet(fold_batchnorm(model)).eval()
     dtype = torch.bfloat16 if path == "bf16" else torch.float32

@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
 from transcg.cpu import resolve_conv_path
 from transcg.fast_inference import build_inference_model
+from transcg.int8 import find_calibration
 from transcg.model import DFNet, load_dfnet
 
 #: The network's working size (width, height), as in the paper.
@@ -68,8 +69,9 @@ class DepthCompleter:
             for the packaged default weights (FileNotFoundError, with instructions, if absent).
         model: an in-memory DFNet to use instead of ``weights`` (e.g. in tests).
         device: ``"cpu"``, ``"cuda"``, ...; default CUDA when available, else CPU.
-        precision: ``"auto"`` (bf16 where the hardware has bf16 matrix units, e.g. AMX; fp32 with
-            NNPACK's Winograd convolutions on AVX2-only CPUs; else fp32), ``"fp32"``, ``"bf16"`` or
+        precision: ``"auto"`` (bf16 where the hardware has bf16 matrix units, e.g. AMX; int8 on other
+            CPUs for weights with an int8 calibration, :mod:`transcg.int8`; else fp32 with NNPACK's
+            Winograd convolutions on AVX2-only CPUs; else fp32), ``"fp32"``, ``"bf16"``, ``"int8"`` or
             ``"winograd"`` (see :mod:`transcg.fast_inference`); ``self.precision`` is the path that runs.
         image_size: working size (width, height); sides are padded to multiples of 16 if needed.
         depth_range: (min, max) metres of valid input depth; other values are treated as missing.
@@ -93,12 +95,16 @@ class DepthCompleter:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        source = weights if weights is not None else (default_weights_path() if model is None else None)
         if model is None:
             model = load_dfnet(weights, "cpu") if weights is not None else _load_default_model("cpu")
-        self.precision = resolve_conv_path(precision, self.device, compile)
-        self.net = build_inference_model(model, self.precision, self.device, compile=compile)
+        # int8 scales live beside the weights (or are the packaged weights'); "auto" needs them for int8
+        wants_int8 = resolve_conv_path(precision, self.device, compile) == "int8"
+        calibration = find_calibration(model, source) if wants_int8 else None
+        self.precision = resolve_conv_path(precision, self.device, compile, int8_calibrated=calibration is not None)
+        self.net = build_inference_model(model, self.precision, self.device, compile=compile,
+                                         int8_calibration=calibration)
         self.image_size = tuple(int(s) for s in image_size)
-        source = weights if weights is not None else (default_weights_path() if model is None else None)
         self.convention = _resolve_convention(convention, source, depth_range)
         self.depth_range = (self.convention.depth_min, self.convention.depth_max)
         self.batch_size = int(batch_size)

@@ -1,0 +1,218 @@
+"""The int8 DFNet path (transcg.int8): the traced network, its calibration, the shipped scales, and
+how transcg.cpu chooses it. Runs under `make test` and, restricted to AVX2, `make test-avx2`."""
+
+import copy
+import dataclasses
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from transcg import cpu, int8
+from transcg.benchmark import METRIC_FLOORS
+from transcg.cpu import UnsupportedPrecisionError, resolve_conv_path
+from transcg.fast_inference import build_inference_model
+from transcg.infer import DepthCompleter, default_weights_path
+from transcg.metrics import METRIC_NAMES, compute_metrics
+from transcg.model import DFNet, load_dfnet
+
+requires_int8 = pytest.mark.skipif(not cpu.cpu_features().int8, reason=cpu.cpu_features().int8_missing or "no int8")
+
+#: A D435 test-split sample at 320×240 (scripts/export_dfnet_sample.py), also used by test_infer.
+SAMPLE = Path(__file__).parent / "data" / "dfnet_sample.npz"
+
+
+@pytest.fixture(autouse=True)
+def _quiet_torch_ao():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning)  # torch.ao's own notice
+        yield
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """A small DFNet whose BatchNorms have non-trivial statistics and affine terms (folding matters)."""
+    torch.manual_seed(0)
+    net = DFNet(hidden=16, num_layers=2, growth=4)
+    for bn in (m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+        torch.nn.init.uniform_(bn.weight, 0.5, 1.5)
+        torch.nn.init.normal_(bn.bias, 0.0, 0.1)
+    net.train()
+    with torch.no_grad():
+        net(*_inputs(2, 64, 80, seed=1))
+    return net.eval()
+
+
+def _inputs(b, h, w, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(b, 3, h, w, generator=g), 0.3 + 1.2 * torch.rand(b, h, w, generator=g)
+
+
+#: Calibration frames for the tiny network (small: the tests stay fast).
+TINY_FRAMES = int8.synthetic_frames(2, 80, 64)
+
+
+@pytest.fixture(scope="module")
+def tiny_prepared(tiny):
+    """The traced network with its observers filled by TINY_FRAMES (what ``calibrate`` does)."""
+    prepared = int8.prepare(tiny)
+    with torch.inference_mode():
+        for rgb, depth in TINY_FRAMES:
+            prepared(rgb, depth[:, None])
+    return prepared
+
+
+@pytest.fixture(scope="module")
+def tiny_calibration(tiny, tiny_prepared):
+    return int8.calibration_of(tiny_prepared, tiny)
+
+
+def _features(monkeypatch, **changes):
+    fake = dataclasses.replace(cpu.cpu_features(), **changes)
+    monkeypatch.setattr(cpu, "cpu_features", lambda: fake)
+
+
+def test_traced_float_network_matches_dfnet(tiny, tiny_prepared, one_torch_thread):
+    """The network that is quantised (BatchNorm folded, fused pairs, DUC channels reordered, each
+    block's own resized depth) computes DFNet's function: the prepared graph's observers pass
+    values through unchanged."""
+    rgb, depth = _inputs(2, 48, 64, seed=2)
+    with torch.inference_mode():
+        ref = tiny(rgb, depth)
+        out = copy.deepcopy(tiny_prepared)(rgb, depth[:, None])[:, 0]  # a copy: running it updates the observers
+    assert (out - ref).abs().max() <= 1e-4 * ref.std()
+
+
+@requires_int8
+def test_saved_scales_rebuild_the_calibrated_network_exactly(tiny, tiny_prepared, tmp_path, one_torch_thread):
+    """Building from a calibration file gives bit-for-bit the network converted straight after calibrating."""
+    from torch.ao.quantization.quantize_fx import convert_fx
+
+    calibration = int8.calibration_of(tiny_prepared, tiny)
+    loaded = int8.Int8Calibration.load(calibration.save(tmp_path / "tiny.int8.json"))
+    assert loaded.scales == calibration.scales and loaded.fingerprint == int8.weights_fingerprint(tiny)
+    with int8.quantized_engine("onednn"):
+        direct = convert_fx(copy.deepcopy(tiny_prepared))
+    net = int8.build_int8_dfnet(tiny, loaded)
+    rgb, depth = _inputs(1, 64, 80, seed=3)
+    with torch.inference_mode():
+        out, ref = net(rgb, depth), direct(rgb, depth[:, None])[:, 0]
+    assert torch.equal(out, ref)
+    assert out.shape == (1, 64, 80) and out.dtype == torch.float32
+
+
+@requires_int8
+def test_int8_handles_any_size_and_batches(tiny, tiny_calibration, one_torch_thread):
+    net = int8.build_int8_dfnet(tiny, tiny_calibration)
+    rgb, depth = _inputs(2, 37, 50, seed=4)
+    with torch.inference_mode():
+        batch = net(rgb, depth)
+        single = torch.cat([net(rgb[i:i + 1], depth[i:i + 1]) for i in range(2)])
+    assert batch.shape == (2, 37, 50) and torch.equal(batch, single)
+
+
+def _relative_metric_diffs(metrics: dict, reference: dict) -> dict:
+    return {k: abs(metrics[k] - reference[k]) / max(abs(reference[k]), METRIC_FLOORS[k]) for k in METRIC_NAMES}
+
+
+@requires_int8
+def test_shipped_weights_int8_close_to_fp32_on_the_test_sample(one_torch_thread):
+    """The packaged scales fit the packaged weights and, on a held-out test frame and its mirror
+    image, int8 stays close to fp32. The 1 % bar is on the whole test split (the file records the
+    script's comparison: 0.53 % over 228 frames); one frame's metrics move more (δ1.05 counts pixels
+    near a threshold), measured 2.5 % and 1.6 %, so a frame gets 3 %."""
+    calibration = int8.Int8Calibration.load(int8.packaged_calibration_path())
+    comparison = calibration.info["test_comparison"]
+    assert comparison["samples"] >= 40 and comparison["max_relative_metric_diff"] < 0.01
+    model = load_dfnet(default_weights_path())
+    net = int8.build_int8_dfnet(model)  # finds the packaged scales by the weights' fingerprint
+    assert net.calibration.fingerprint == calibration.fingerprint
+    sample = np.load(SAMPLE)
+    rgb = torch.from_numpy(sample["rgb"]).permute(2, 0, 1)[None].float() / 255
+    depth, gt = torch.from_numpy(sample["depth"])[None], torch.from_numpy(sample["depth_gt"])[None]
+    mask = torch.from_numpy(sample["mask"])[None] & (gt > 0)
+    for flip in (False, True):
+        f = (lambda x: x.flip(-1)) if flip else (lambda x: x)
+        with torch.inference_mode():
+            ref, out = model(f(rgb), f(depth)), net(f(rgb), f(depth))
+        diffs = _relative_metric_diffs(compute_metrics(out, f(gt), f(mask)), compute_metrics(ref, f(gt), f(mask)))
+        assert max(diffs.values()) < 0.03, diffs
+        assert (out - ref).abs()[f(mask)].mean() < 0.010  # metres; measured 5–6 mm
+
+
+def test_auto_picks_int8_where_bf16_is_not_native_and_the_weights_are_calibrated(monkeypatch):
+    _features(monkeypatch, bf16=False, bf16_native=False, int8=True, nnpack=True, winograd_faster=True)
+    assert resolve_conv_path("auto") == "int8"
+    assert resolve_conv_path("auto", int8_calibrated=False) == "winograd"
+    assert resolve_conv_path("fp32") == "fp32" and resolve_conv_path("int8") == "int8"
+    assert resolve_conv_path("auto", compile=True) == "fp32"  # torch.compile traces neither
+    _features(monkeypatch, bf16=True, bf16_native=True, int8=True)
+    assert resolve_conv_path("auto") == "bf16"
+    _features(monkeypatch, bf16=False, bf16_native=False, int8=True, nnpack=False, winograd_faster=False)
+    assert resolve_conv_path("auto") == "int8"  # AVX-512 without bf16: measured faster than fp32 too
+
+
+def test_auto_on_this_cpu_for_the_shipped_weights():
+    """Under `make test` (this AMX Xeon: bf16) and `make test-avx2` (int8): what DepthCompleter runs."""
+    f = cpu.cpu_features()
+    expected = "bf16" if f.bf16_native else "int8" if f.int8 else "winograd" if f.winograd_faster else "fp32"
+    completer = DepthCompleter(device="cpu", image_size=(64, 48))
+    assert completer.precision == expected
+    if expected == "int8":
+        assert isinstance(completer.net, int8.Int8DFNet)
+    if f.onednn_isa.upper() == "AVX2":
+        assert expected == "int8"  # the restriction CI uses for AMD/older Intel CPUs
+
+
+@requires_int8
+def test_uncalibrated_weights_get_winograd_from_auto_and_synthetic_scales_from_int8(monkeypatch, tiny):
+    _features(monkeypatch, bf16=False, bf16_native=False, int8=True, winograd_faster=cpu.cpu_features().nnpack)
+    monkeypatch.setattr(int8, "synthetic_frames", lambda: TINY_FRAMES)  # the 320×240 ones take longer
+    auto = build_inference_model(tiny, "auto")
+    assert not isinstance(auto, int8.Int8DFNet)
+    with pytest.warns(RuntimeWarning, match="calibrate_int8"):
+        explicit = build_inference_model(tiny, "int8")
+    assert isinstance(explicit, int8.Int8DFNet) and explicit.calibration.info["data"] == "transcg.int8.synthetic_frames"
+
+
+def test_int8_where_it_cannot_run_is_a_clear_error_and_auto_falls_back(monkeypatch):
+    _features(monkeypatch, bf16=False, bf16_native=False, int8=False, int8_missing="oneDNN int8 convolution failed",
+              nnpack=True, winograd_faster=True)
+    with pytest.raises(UnsupportedPrecisionError, match="oneDNN int8 convolution failed"):
+        resolve_conv_path("int8")
+    assert resolve_conv_path("auto") == "winograd"
+    _features(monkeypatch, int8=True)
+    with pytest.raises(UnsupportedPrecisionError, match="on a CPU"):
+        resolve_conv_path("int8", "cuda")
+    with pytest.raises(ValueError, match="torch.compile"):
+        build_inference_model(DFNet(), "int8", compile=True)
+
+
+@requires_int8
+def test_scales_of_other_weights_or_files_are_refused(tiny, tiny_calibration, tmp_path):
+    other = DFNet(hidden=16, num_layers=2, growth=4).eval()
+    with pytest.raises(int8.Int8CalibrationError, match="other weights"):
+        int8.build_int8_dfnet(other, tiny_calibration)
+    bad = tmp_path / "bad.int8.json"
+    bad.write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(int8.Int8CalibrationError, match="bad.int8.json"):
+        int8.Int8Calibration.load(bad)
+    wider = DFNet(hidden=16, num_layers=3, growth=4).eval()  # another graph: more observers
+    wrong_graph = dataclasses.replace(tiny_calibration, fingerprint=int8.weights_fingerprint(wider))
+    with pytest.raises(int8.Int8CalibrationError, match="calibrate_int8"):
+        int8.build_int8_dfnet(wider, wrong_graph)
+    assert int8.find_calibration(tiny) is None
+    assert int8.calibration_path("runs/x/best.safetensors") == Path("runs/x/best.int8.json")
+
+
+def test_the_probe_runs_under_the_avx2_restriction():
+    """oneDNN has int8 kernels for every x86-64 ISA from SSE4.1 up; the probe must say so where
+    ONEDNN_MAX_CPU_ISA=AVX2 (the CI restriction) as unrestricted."""
+    f = cpu.cpu_features()
+    assert f.int8 == (not f.int8_missing)
+    assert "int8" in f.to_dict()
+    if f.onednn_isa.upper() == "AVX2":
+        assert f.int8, f.int8_missing
