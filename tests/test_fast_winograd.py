@@ -5,6 +5,7 @@ import dataclasses
 import pytest
 import torch
 
+from dfnet_fixtures import dfnet_with_batchnorm_statistics
 from transcg import cpu
 from transcg.cpu import UnsupportedPrecisionError, resolve_conv_path
 from transcg.fast_inference import build_inference_model
@@ -24,15 +25,7 @@ def _inputs(b, h, w, seed=0):
 def model():
     """A small DFNet (32 hidden channels: NNPACK; growth 12: shifted GEMM) whose BatchNorms have
     non-trivial statistics and affine terms (folding matters)."""
-    torch.manual_seed(0)
-    net = DFNet(hidden=32, num_layers=2, growth=12)
-    for bn in (m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)):
-        torch.nn.init.uniform_(bn.weight, 0.5, 1.5)
-        torch.nn.init.normal_(bn.bias, 0.0, 0.1)
-    net.train()
-    with torch.no_grad():
-        net(*_inputs(2, 96, 128, seed=1))  # populate the running statistics
-    return net.eval()
+    return dfnet_with_batchnorm_statistics(*_inputs(2, 96, 128, seed=1), hidden=32, num_layers=2, growth=12)
 
 
 @requires_nnpack

@@ -17,6 +17,7 @@ from transcg.cpu import UnsupportedPrecisionError, resolve_conv_path
 from transcg.fast_inference import build_inference_model
 from transcg.infer import DepthCompleter, default_weights_path
 from transcg.metrics import METRIC_NAMES, compute_metrics
+from dfnet_fixtures import dfnet_with_batchnorm_statistics
 from transcg.model import DFNet, load_dfnet
 
 requires_int8 = pytest.mark.skipif(not cpu.cpu_features().int8, reason=cpu.cpu_features().int8_missing or "no int8")
@@ -35,15 +36,7 @@ def _quiet_torch_ao():
 @pytest.fixture(scope="module")
 def tiny():
     """A small DFNet whose BatchNorms have non-trivial statistics and affine terms (folding matters)."""
-    torch.manual_seed(0)
-    net = DFNet(hidden=16, num_layers=2, growth=4)
-    for bn in (m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)):
-        torch.nn.init.uniform_(bn.weight, 0.5, 1.5)
-        torch.nn.init.normal_(bn.bias, 0.0, 0.1)
-    net.train()
-    with torch.no_grad():
-        net(*_inputs(2, 64, 80, seed=1))
-    return net.eval()
+    return dfnet_with_batchnorm_statistics(*_inputs(2, 64, 80, seed=1), hidden=16, num_layers=2, growth=4)
 
 
 def _inputs(b, h, w, seed=0):
