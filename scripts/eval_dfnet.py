@@ -10,7 +10,8 @@
 
 One table per camera (D435-like, L515-like) and one for both together. Metrics (RMSE, REL, MAE in
 metres; δ in %) on the transparent mask ∩ valid ground truth, per image then averaged, as the
-official metrics compute them; median ms per image at batch 1 (DFNet: the inference path at
+official metrics compute them (``--region all``: on every valid ground-truth pixel instead, the
+table and opaque clutter included, which is what a grasp planner's point cloud is made of); median ms per image at batch 1 (DFNet: the inference path at
 ``--precision``); peak memory (process RSS on CPU, allocated memory on CUDA) and model size for
 DFNet. The inpainting row is the grasp pipeline's own baseline (``grasping.pipeline.inpaint_depth``).
 ``--markdown`` also prints the tables in Markdown. The last line is a JSON object with every figure.
@@ -76,13 +77,15 @@ def main(argv=None) -> None:
     p.add_argument("--figure", type=Path, default=None, help="one PNG of DFNet error maps of --figure-samples")
     p.add_argument("--figure-samples", type=int, nargs="+", default=[0], help="sample indices for --figure")
     p.add_argument("--markdown", action="store_true", help="also print Markdown tables")
+    p.add_argument("--region", default="mask", choices=("mask", "all"),
+                   help="pixels scored: transparent mask (the paper's Table II) or all valid ground truth")
     args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     config = EvalConfig(args.data_root, args.split, tuple(args.cameras),
                         tuple(args.scene_types) if args.scene_types else None, tuple(args.image_size),
                         max_samples=args.max_samples, precision=args.precision, device=args.device,
-                        val_fraction=args.val_fraction)
+                        val_fraction=args.val_fraction, region=args.region)
     weights = args.official_checkpoint or args.weights or default_weights_path()
     model, convention = _load(args) if "dfnet" in args.methods else (None, None)
     # int8 scales from beside the weights (or the packaged weights'); official weights have none
@@ -95,14 +98,15 @@ def main(argv=None) -> None:
     groups = list(next(iter(results.values())))
     width = max(12, *(len(names[m]) for m in args.methods))
     for group in groups:
-        print(f"\n{group} ({args.split} split, {results[args.methods[0]][group]['num_images']} images)")
+        pixels = "transparent mask" if args.region == "mask" else "all valid pixels"
+        print(f"\n{group} ({args.split} split, {results[args.methods[0]][group]['num_images']} images, {pixels})")
         print(f"{'method':<{width}}" + TABLE_HEADER[12:])  # the header's first 12 characters: the method column
         for method in args.methods:
             print(table_row(names[method].ljust(width), results[method][group]))
     print(f"(DFNet at {precision} on {args.device}; memory = process RSS; CPU {cpu_features().capability})")
     if args.markdown:
         print(markdown(results, args.methods, groups, names))
-    print(json.dumps({"split": args.split, "data_root": str(args.data_root), "precision": precision,
+    print(json.dumps({"split": args.split, "region": args.region, "data_root": str(args.data_root), "precision": precision,
                       "weights": str(weights), "input_convention": convention.kind if convention else None,
                       "results": results}))
 

@@ -198,3 +198,34 @@ def test_flip_mirrors_the_principal_point():
     x_flipped = (u - K2[0, 2]) / K2[0, 0]
     x_orig = ((4 - 1 - u) - K[0, 2]) / K[0, 0]
     assert x_flipped == pytest.approx(-x_orig)
+
+
+def test_loss_region_all_covers_every_valid_pixel_of_cluttered_scenes(tmp_path):
+    write_dataset(tmp_path)
+    official = TransCGDataset(tmp_path, "train", image_size=(32, 24), augment=False)
+    everywhere = TransCGDataset(tmp_path, "train", image_size=(32, 24), augment=False, loss_region="all")
+    cluttered = len(official) - 1
+    assert official[cluttered]["scene_mask"] and everywhere[cluttered]["scene_mask"]
+    assert torch.equal(everywhere[cluttered]["loss_mask"], everywhere[cluttered]["zero_mask"])
+    assert official[cluttered]["loss_mask"].sum() < everywhere[cluttered]["loss_mask"].sum()
+    assert torch.equal(official[0]["loss_mask"], everywhere[0]["loss_mask"])  # isolated: the same
+    with pytest.raises(ValueError, match="loss_region"):
+        TransCGDataset(tmp_path, "train", loss_region="mask")
+
+
+def test_metric_region_all_scores_the_pixels_outside_the_mask(tmp_path):
+    from transcg.evaluate import EvalConfig, evaluate_predictor
+
+    write_dataset(tmp_path)  # raw depth = ground truth outside the mask, missing inside it
+
+    def raw(rgb, depth):
+        return depth
+
+    size = (W, H)
+    on_mask = evaluate_predictor(raw, EvalConfig(str(tmp_path), image_size=size, depth_min=0.3))["all"]
+    on_all = evaluate_predictor(raw, EvalConfig(str(tmp_path), image_size=size, depth_min=0.3, region="all"))["all"]
+    assert on_mask["delta_1.25"] == 0.0
+    mask_share = 20 * 20 / (W * H)
+    assert on_all["delta_1.05"] == pytest.approx(100 * (1 - mask_share), abs=0.5)
+    with pytest.raises(ValueError, match="region"):
+        EvalConfig(str(tmp_path), region="table")

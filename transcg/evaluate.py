@@ -21,6 +21,10 @@ from transcg.metrics import METRIC_NAMES, MetricAccumulator
 from transcg.model import DFNet, count_parameters
 
 
+#: Pixel sets :class:`EvalConfig` can score, keyed to the dataset item's mask.
+METRIC_REGIONS = {"mask": "initial_loss_mask", "all": "zero_mask"}
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """What to evaluate on: a TransCG-layout dataset split at the working size."""
@@ -36,8 +40,13 @@ class EvalConfig:
     precision: str = "fp32"
     device: str = "cpu"
     val_fraction: float = 0.1
+    #: Pixels scored: "mask" = transparent mask ∩ valid ground truth (the paper's Table II);
+    #: "all" = every valid ground-truth pixel (table and clutter too, which grasping also sees).
+    region: str = "mask"
 
     def __post_init__(self):
+        if self.region not in METRIC_REGIONS:
+            raise ValueError(f"EvalConfig.region must be one of {METRIC_REGIONS}, got {self.region!r}")
         if self.max_samples is not None and self.max_samples < 1:
             raise ValueError(f"EvalConfig.max_samples must be >= 1 or None, got {self.max_samples}")
 
@@ -86,6 +95,7 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
     n = len(ds) if config.max_samples is None else min(len(ds), config.max_samples)
     accumulators = {"all": MetricAccumulator()}
     times = {"all": []}
+    region = METRIC_REGIONS[config.region]
     with torch.inference_mode():
         for i in range(n):
             sample = ds[i]
@@ -97,7 +107,7 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
             pred = pred.cpu().float()
             for key in (group, "all"):
                 accumulators.setdefault(key, MetricAccumulator()).update(
-                    pred, sample["depth_gt"][None], sample["initial_loss_mask"][None])
+                    pred, sample["depth_gt"][None], sample[region][None])
                 times.setdefault(key, []).append(elapsed)
             if on_sample is not None:
                 on_sample(i, sample, pred[0].numpy())

@@ -40,7 +40,7 @@ from torch.utils.data import DataLoader, DistributedSampler, Subset
 
 from transcg.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from transcg.cpu import resolve_precision
-from transcg.training_data import TransCGDataset
+from transcg.training_data import LOSS_REGIONS, TransCGDataset
 from transcg.loss import DFNetLoss, LossConfig
 from transcg.metrics import MetricAccumulator
 from transcg.io import atomic_write_text
@@ -60,6 +60,9 @@ class TrainConfig:
     milestones: tuple[int, ...] = (5, 15, 25, 35)
     gamma: float = 0.2
     beta: float = 0.001
+    #: Pixels of the depth loss (``transcg.training_data.LOSS_REGIONS``): "official" as the paper,
+    #: "all" valid ground truth for simulated datasets.
+    loss_region: str = "official"
     image_size: tuple[int, int] = (320, 240)
     depth_min: float = 0.3
     depth_max: float = 1.5
@@ -101,6 +104,8 @@ class TrainConfig:
             raise ValueError("TrainConfig.max_steps_per_epoch must be >= 1 or None")
         if self.eval_split not in (None, "val", "test"):
             raise ValueError(f"TrainConfig.eval_split must be 'val', 'test' or None, got {self.eval_split!r}")
+        if self.loss_region not in LOSS_REGIONS:
+            raise ValueError(f"TrainConfig.loss_region must be one of {LOSS_REGIONS}, got {self.loss_region!r}")
         if self.init not in INITS:
             raise ValueError(f"TrainConfig.init must be one of {INITS}, got {self.init!r}")
         if self.eval_split == "val" and self.val_fraction <= 0:
@@ -138,7 +143,7 @@ def _device(config: TrainConfig, local_rank: int) -> torch.device:
 def _datasets(config: TrainConfig):
     common = dict(cameras=config.cameras, scene_types=config.scene_types, image_size=config.image_size,
                   depth_min=config.depth_min, depth_max=config.depth_max, seed=config.seed,
-                  val_fraction=config.val_fraction, cache_dir=config.cache_dir)
+                  val_fraction=config.val_fraction, cache_dir=config.cache_dir, loss_region=config.loss_region)
     train = TransCGDataset(config.data_root, split="train", augment=None if config.augment else False,
                            crop_size=config.crop_size, **common)
     evaluation = None

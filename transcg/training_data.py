@@ -3,7 +3,8 @@
 Preprocessing follows the paper (Sec. IV): images resized (nearest) to the working size (default
 320×240), depth outside [depth_min, depth_max] set to 0 (invalid), raw depth fed to the network in
 metres, a loss mask that is the transparent mask ∩ valid ground truth in cluttered scenes and all
-valid ground truth in isolated ones. It differs from the official loader, which also fills holes
+valid ground truth in isolated ones (``loss_region="all"``: all valid ground truth everywhere,
+for simulated data). It differs from the official loader, which also fills holes
 by nearest-neighbour interpolation, min–max normalises depth per image and drops raw depth outside
 mean ± c·std. Unlike the official loader, the intrinsics returned are scaled to the working size
 and follow the flips, rotations and crops, so normals computed from them are right.
@@ -35,6 +36,12 @@ from transcg.io import atomic_path
 DATA_SPLITS = ("train", "val", "test")
 #: Share of the mask-centred crops (the rest are uniform): cluttered scenes' loss lives on the mask.
 MASK_CROP_PROB = 0.8
+#: Which pixels carry the depth loss. "official": the transparent mask in cluttered scenes, all valid
+#: ground truth in isolated ones (the paper's loader: TransCG's real ground truth outside the objects
+#: is sensor depth, trusted only in isolated scenes). "all": every valid ground-truth pixel, for
+#: simulated data, whose rendered ground truth is exact everywhere, so that the network also learns
+#: to keep the table and the opaque clutter where the sensor had them right.
+LOSS_REGIONS = ("official", "all")
 
 
 @dataclass(frozen=True)
@@ -116,8 +123,11 @@ def augment(maps: dict, K: np.ndarray, rng: np.random.Generator, aug: Augmentati
     return maps, K
 
 
-def to_sample_dict(rgb, depth, depth_gt, mask, K, cluttered: bool, depth_min: float, depth_max: float) -> dict:
+def to_sample_dict(rgb, depth, depth_gt, mask, K, cluttered: bool, depth_min: float, depth_max: float,
+                   loss_region: str = "official") -> dict:
     """Build the training dict (see :class:`TransCGDataset`) from maps already at the working size."""
+    if loss_region not in LOSS_REGIONS:
+        raise ValueError(f"loss_region must be one of {LOSS_REGIONS}, got {loss_region!r}")
     def clip_range(d):
         return np.where((d >= depth_min) & (d <= depth_max), d, 0.0).astype(np.float32)
 
@@ -132,7 +142,7 @@ def to_sample_dict(rgb, depth, depth_gt, mask, K, cluttered: bool, depth_min: fl
         "scene_mask": torch.tensor(bool(cluttered)),
         "zero_mask": torch.from_numpy(zero_mask),
         "initial_loss_mask": torch.from_numpy(initial_loss_mask),
-        "loss_mask": torch.from_numpy(initial_loss_mask if cluttered else zero_mask),
+        "loss_mask": torch.from_numpy(initial_loss_mask if cluttered and loss_region == "official" else zero_mask),
         "fx": torch.tensor(K[0, 0], dtype=torch.float32),
         "fy": torch.tensor(K[1, 1], dtype=torch.float32),
         "cx": torch.tensor(K[0, 2], dtype=torch.float32),
@@ -198,6 +208,7 @@ class TransCGDataset(Dataset):
             image; both multiples of 16.
         cache_dir: folder of decoded, resized samples (filled on first use or by
             :meth:`prepare_cache`); None reads the PNGs every time.
+        loss_region: the pixels of ``loss_mask``, one of :data:`LOSS_REGIONS`.
 
     Each item is a dict of tensors: ``rgb`` (3, H, W) float32 in [0, 1]; ``depth``, ``depth_gt``
     (H, W) float32 metres (0 = invalid); ``depth_gt_mask`` (H, W) bool transparent mask;
@@ -209,7 +220,7 @@ class TransCGDataset(Dataset):
     def __init__(self, root, split: str = "train", cameras=(1, 2), scene_types=None,
                  image_size: tuple[int, int] = (320, 240), depth_min: float = 0.3, depth_max: float = 1.5,
                  augment: Augmentation | bool | None = None, seed: int = 0, val_fraction: float = 0.0,
-                 crop_size: tuple[int, int] | None = None, cache_dir=None):
+                 crop_size: tuple[int, int] | None = None, cache_dir=None, loss_region: str = "official"):
         if split not in DATA_SPLITS:
             raise ValueError(f"split must be one of {DATA_SPLITS}, got {split!r}")
         if not 0 <= depth_min < depth_max:
@@ -218,7 +229,9 @@ class TransCGDataset(Dataset):
             raise ValueError(f"crop_size must be (width, height), multiples of 16, got {crop_size}")
         if split == "val" and val_fraction <= 0:
             raise ValueError("split='val' needs val_fraction > 0")
-        self.root, self.split = root, split
+        if loss_region not in LOSS_REGIONS:
+            raise ValueError(f"loss_region must be one of {LOSS_REGIONS}, got {loss_region!r}")
+        self.root, self.split, self.loss_region = root, split, loss_region
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min, self.depth_max = float(depth_min), float(depth_max)
         self.crop_size = None if crop_size is None else (int(crop_size[0]), int(crop_size[1]))
@@ -249,7 +262,7 @@ class TransCGDataset(Dataset):
         if self.crop_size is not None:
             maps, K = random_crop(maps, K, self.crop_size, rng)
         return to_sample_dict(maps["rgb"], maps["depth"], maps["depth_gt"], maps["mask"], K,
-                              scene_type == "cluttered", self.depth_min, self.depth_max)
+                              scene_type == "cluttered", self.depth_min, self.depth_max, self.loss_region)
 
     def _maps(self, i: int) -> dict:
         """Sample ``i``'s rgb, depth, depth_gt and mask at the working size (from the cache if set)."""
