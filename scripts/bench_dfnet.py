@@ -39,7 +39,7 @@ import torch
 from transcg.benchmark import (count_flops, interleaved_timings_ms, loading_rates, matmul_gflops,
                                max_relative_metric_diff, metrics_of, quick_fit, synthetic_batch, train_options,
                                train_step_rates)
-from transcg.cpu import cpu_features, resolve_conv_path, resolve_precision
+from transcg.cpu import cpu_features, omp_wait_policy, resolve_conv_path, resolve_precision
 from transcg.evaluate import model_size_mb, peak_rss_mb
 from transcg.fast_inference import build_inference_model
 from transcg.int8 import calibrate, find_calibration, synthetic_frames
@@ -145,7 +145,7 @@ def main(argv=None) -> None:
         "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, **cpu_features().to_dict(),
         "dfnet_path": AUTO_CONFIG[resolve_conv_path("auto", int8_calibrated=int8_source == "weights")],
         "int8_scales_from": int8_source, "metric_frames": str(args.data_root or "synthetic"),
-        "load_avg_1min": round(os.getloadavg()[0], 2),
+        "omp_wait_policy": omp_wait_policy(), "load_avg_1min": round(os.getloadavg()[0], 2),
     }))
 
 
@@ -200,7 +200,7 @@ def _gflops(value) -> str:
 def print_table(rows: dict, gflop: float, roof: dict, threads: int) -> None:
     print(f"DFNet 320×240 batch 1, {threads} threads, {gflop:.2f} GFLOP/frame; matmul roofline "
           f"fp32 {roof[torch.float32]:.0f} GFLOP/s, bf16 {_gflops(roof[torch.bfloat16])}; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; OMP_WAIT_POLICY={omp_wait_policy()}")
     print(f"{'config':<15} {'ms/frame':>9} {'min ms':>7} {'CPU ms':>7} {'GFLOP/s':>8} {'of mm':>6} {'RMSE':>7} {'REL':>7} {'MAE':>7} "
           f"{'δ1.05':>6} {'δ1.10':>6} {'δ1.25':>6} {'rel.diff':>8} {'p99|Δ|mm':>8} {'max|Δ|mm':>8}")
     for name, r in rows.items():

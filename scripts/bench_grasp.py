@@ -52,7 +52,7 @@ def main(argv=None) -> None:
 
     from grasping.pointcloud import CloudConfig, depth_to_cloud
     from grasping.synthetic import default_camera, demo_scene, render_depth
-    from transcg.cpu import cpu_features, resolve_precision
+    from transcg.cpu import cpu_features, omp_wait_policy, resolve_precision
 
     if args.precision is None:
         args.precision = ["fp32"] + (["bf16"] if cpu_features().bf16_native else [])
@@ -70,7 +70,7 @@ def main(argv=None) -> None:
               **{f"{s}_s": first["wall"][s] for s in STAGES},
               "num_points": len(cloud), "threads": args.threads, "precision": args.precision[0],
               "device": args.device, "trained": bool(args.weights), "net": "weights" if args.weights else args.net,
-              "repeats": args.repeats, "omp_wait_policy": _omp_policy(),
+              "repeats": args.repeats, "omp_wait_policy": omp_wait_policy(),
               "by_precision": {k: {"detect_s_median": v["total"], "network_s": v["wall"]["network"]}
                                for k, v in by_precision.items()},
               **cpu_features().to_dict(), "detector_path": resolve_precision("auto", args.device)}
@@ -109,18 +109,16 @@ def _time_detector(det, cloud: np.ndarray, repeats: int) -> dict:
 
 
 def _print_table(res: dict, num_points: int, args, precision: str, det) -> None:
+    from transcg.cpu import omp_wait_policy
+
     net = "weights " + args.weights if args.weights else f"random {args.net} net"
     print(f"grasp detection, {num_points} points, {args.threads} threads, {precision}, {net}, device {det.device}, "
-          f"OMP_WAIT_POLICY={_omp_policy()}")
+          f"OMP_WAIT_POLICY={omp_wait_policy()}")
     print(f"{'stage':<12}{'wall s':>10}{'cpu s':>10}")
     for s in STAGES:
         print(f"{s:<12}{res['wall'][s]:>10.4f}{res['cpu'][s]:>10.4f}")
     print(f"{'total':<12}{res['total']:>10.4f}{res['cpu_total']:>10.4f}   ({res['grasps']} grasps; cpu = process "
           f"CPU time, the wall time on an idle machine when threads = 1)")
-
-
-def _omp_policy() -> str:
-    return os.environ.get("OMP_WAIT_POLICY", "unset")
 
 
 def _time_baseline(cloud: np.ndarray, repeats: int) -> float:

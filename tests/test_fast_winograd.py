@@ -62,7 +62,7 @@ def test_auto_picks_winograd_only_where_it_is_faster_and_bf16_is_not_native(monk
     assert resolve_conv_path("fp32") == "fp32"  # explicit fp32 stays the direct reference
     _features(monkeypatch, bf16=False, bf16_native=False, nnpack=True, winograd_faster=False, int8=False)
     assert resolve_conv_path("auto") == "fp32"
-    _features(monkeypatch, bf16=True, bf16_native=True, nnpack=True, winograd_faster=True)
+    _features(monkeypatch, bf16=True, bf16_native=True, nnpack=True, winograd_faster=True, int8=False)
     assert resolve_conv_path("auto") == "bf16"
 
 

@@ -136,22 +136,24 @@ def test_shipped_weights_int8_close_to_fp32_on_the_test_sample(one_torch_thread)
         assert (out - ref).abs()[f(mask)].mean() < 0.010  # metres; measured 5–6 mm
 
 
-def test_auto_picks_int8_where_bf16_is_not_native_and_the_weights_are_calibrated(monkeypatch):
+def test_auto_picks_int8_where_it_runs_and_the_weights_are_calibrated(monkeypatch):
     _features(monkeypatch, bf16=False, bf16_native=False, int8=True, nnpack=True, winograd_faster=True)
     assert resolve_conv_path("auto") == "int8"
     assert resolve_conv_path("auto", int8_calibrated=False) == "winograd"
     assert resolve_conv_path("fp32") == "fp32" and resolve_conv_path("int8") == "int8"
     assert resolve_conv_path("auto", compile=True) == "fp32"  # torch.compile traces neither
     _features(monkeypatch, bf16=True, bf16_native=True, int8=True)
-    assert resolve_conv_path("auto") == "bf16"
+    assert resolve_conv_path("auto") == "int8"  # AMX: int8 measured faster than bf16
+    assert resolve_conv_path("auto", int8_calibrated=False) == "bf16"
+    assert resolve_conv_path("auto", compile=True) == "bf16"
     _features(monkeypatch, bf16=False, bf16_native=False, int8=True, nnpack=False, winograd_faster=False)
     assert resolve_conv_path("auto") == "int8"  # AVX-512 without bf16: measured faster than fp32 too
 
 
 def test_auto_on_this_cpu_for_the_shipped_weights():
-    """Under `make test` (this AMX Xeon: bf16) and `make test-avx2` (int8): what DepthCompleter runs."""
+    """Under `make test` and `make test-avx2` (int8 on both where it runs): what DepthCompleter runs."""
     f = cpu.cpu_features()
-    expected = "bf16" if f.bf16_native else "int8" if f.int8 else "winograd" if f.winograd_faster else "fp32"
+    expected = "int8" if f.int8 else "bf16" if f.bf16_native else "winograd" if f.winograd_faster else "fp32"
     completer = DepthCompleter(device="cpu", image_size=(64, 48))
     assert completer.precision == expected
     if expected == "int8":

@@ -252,10 +252,10 @@ def resolve_conv_path(precision: str, device: str | torch.device = "cpu", compil
     """The DFNet inference path (one of :data:`CONV_PATHS`) for ``precision`` on ``device``.
 
     ``precision`` is one of :data:`PRECISIONS`, ``"int8"`` or ``"winograd"``. On a CPU ``"auto"`` is
-    the fastest path whose metrics stay within 1 % of fp32: "bf16" where bf16 is native, else
-    "int8" where oneDNN int8 runs and the weights have an int8 calibration (``int8_calibrated``;
-    :func:`transcg.int8.find_calibration`), else "winograd" where NNPACK beats oneDNN (AVX2-only
-    CPUs), else "fp32". ``"fp32"`` is the direct-convolution reference. ``compile``: the network is
+    the fastest path whose metrics stay within 1 % of fp32: "int8" where oneDNN int8 runs and the
+    weights have an int8 calibration (``int8_calibrated``; :func:`transcg.int8.find_calibration`),
+    else "bf16" where bf16 is native, else "winograd" where NNPACK beats oneDNN (AVX2-only CPUs),
+    else "fp32". ``"fp32"`` is the direct-convolution reference. ``compile``: the network is
     for ``torch.compile``, which traces neither NNPACK nor the quantized graph, so "auto" picks
     neither int8 nor winograd.
 
@@ -281,10 +281,18 @@ def resolve_conv_path(precision: str, device: str | torch.device = "cpu", compil
                 f"precision='int8' needs torch's oneDNN int8 convolutions on a CPU (device {device}"
                 f"{'; ' + features.int8_missing if features.int8_missing else ''}). Use precision='auto' or 'fp32'.")
         return "int8"
+    # int8 was measured faster than bf16 on AMX too (33 against 49 ms at 2 spinning threads,
+    # docs/cpu.md#figures), so with a calibration it comes first on every CPU where it runs
+    if precision == "auto" and device.type == "cpu" and not compile and int8_calibrated and cpu_features().int8:
+        return "int8"
     resolved = resolve_precision(precision, device)
     if precision != "auto" or resolved != "fp32" or device.type != "cpu" or compile:
         return resolved
-    features = cpu_features()
-    if features.int8 and int8_calibrated:
-        return "int8"
-    return "winograd" if features.winograd_faster else "fp32"
+    return "winograd" if cpu_features().winograd_faster else "fp32"
+
+
+def omp_wait_policy() -> str:
+    """This process's ``OMP_WAIT_POLICY`` as libgomp read it when torch loaded ("unset": libgomp's
+    default, spin a while then sleep). Benchmarks print it: at 2 threads it moves DFNet's time by
+    2-3x (ACTIVE is fastest on an idle machine, PASSIVE on a busy one, see docs/cpu.md)."""
+    return os.environ.get("OMP_WAIT_POLICY", "unset")

@@ -7,11 +7,11 @@ metrics must match fp32 (``scripts/bench_dfnet.py`` checks that they do within 1
 
 Precisions: ``"fp32"`` (reference), ``"bf16"`` (bf16 weights and activations; fast on CPUs with
 AMX and on recent GPUs), ``"int8"`` (int8 weights and activations through torch's oneDNN quantized
-engine, :mod:`transcg.int8`: the fast path on CPUs without native bf16), ``"winograd"`` (fp32 with
-NNPACK's Winograd 3×3 convolutions, NCHW, :mod:`transcg.winograd`), ``"auto"`` (bf16 where the
-hardware has native bf16 arithmetic: a CPU with AMX or AVX512_BF16 or a CUDA GPU with compute
-capability >= 8; else int8 on a CPU where it runs and the weights have an int8 calibration; else
-winograd on a CPU where it beats oneDNN; else fp32; :func:`transcg.cpu.resolve_conv_path`).
+engine, :mod:`transcg.int8`: the fastest path on every CPU measured, AMX included), ``"winograd"``
+(fp32 with NNPACK's Winograd 3×3 convolutions, NCHW, :mod:`transcg.winograd`), ``"auto"`` (int8 on
+a CPU where it runs and the weights have an int8 calibration; else bf16 where the hardware has
+native bf16 arithmetic: a CPU with AMX or AVX512_BF16 or a CUDA GPU with compute capability >= 8;
+else winograd on a CPU where it beats oneDNN; else fp32; :func:`transcg.cpu.resolve_conv_path`).
 On CPUs without oneDNN's fused ops (or without bf16) the same modules run plain ops.
 """
 

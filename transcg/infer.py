@@ -69,9 +69,9 @@ class DepthCompleter:
             for the packaged default weights (FileNotFoundError, with instructions, if absent).
         model: an in-memory DFNet to use instead of ``weights`` (e.g. in tests).
         device: ``"cpu"``, ``"cuda"``, ...; default CUDA when available, else CPU.
-        precision: ``"auto"`` (bf16 where the hardware has bf16 matrix units, e.g. AMX; int8 on other
-            CPUs for weights with an int8 calibration, :mod:`transcg.int8`; else fp32 with NNPACK's
-            Winograd convolutions on AVX2-only CPUs; else fp32), ``"fp32"``, ``"bf16"``, ``"int8"`` or
+        precision: ``"auto"`` (int8 on a CPU for weights with an int8 calibration,
+            :mod:`transcg.int8`; else bf16 where the hardware has bf16 matrix units, e.g. AMX or a
+            recent GPU; else fp32 with NNPACK's Winograd convolutions on AVX2-only CPUs; else fp32), ``"fp32"``, ``"bf16"``, ``"int8"`` or
             ``"winograd"`` (see :mod:`transcg.fast_inference`); ``self.precision`` is the path that runs.
         image_size: working size (width, height); sides are padded to multiples of 16 if needed.
         depth_range: (min, max) metres of valid input depth; other values are treated as missing.
