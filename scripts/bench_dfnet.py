@@ -78,7 +78,7 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", type=Path, help="trained weights; default: fit a fresh DFNet for --fit-steps")
     p.add_argument("--fit-steps", type=int, default=80)
-    p.add_argument("--frames", type=int, default=6, help="320×240 frames for the metrics")
+    p.add_argument("--frames", type=int, default=12, help="320×240 frames for the metrics (6 left int8 at 1.0 %% on δ noise)")
     p.add_argument("--data-root", type=Path, help="metrics on --frames test-split frames of this dataset, not synthetic")
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--threads", type=int, default=2)
