@@ -36,6 +36,16 @@ def test_odd_sizes(completer, h, w):
     assert np.isfinite(out).all() and (out >= 0).all()
 
 
+def test_output_is_resized_back_without_inventing_depths(completer):
+    """At twice the working size every output pixel is one of the network's pixels (nearest), so
+    no point lands between an object's edge and the background behind it."""
+    rgb, depth = _images(96, 128)
+    out = completer.complete(rgb, depth)
+    small = completer.complete(rgb[::2, ::2], depth[::2, ::2])  # the working size: no resize
+    np.testing.assert_array_equal(out[::2, ::2], small)
+    np.testing.assert_array_equal(out[1::2, 1::2], small)
+
+
 def test_batch_matches_single(completer):
     rgb, depth = _images(30, 40, b=3)
     batched = completer.complete(rgb, depth)

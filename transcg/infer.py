@@ -7,10 +7,11 @@ preprocessing; NaN and ±inf are treated as missing too. The output never contai
 float32 metres ≥ 0.
 
 The weights' input convention (:mod:`transcg.convention`, from the config JSON beside them) picks
-the preprocessing: ours (raw metres, output resized back bilinearly) or, for weights converted from
-the official checkpoint, the official inference's (mean ± c·std filter, nearest-neighbour hole
-filling, per-image min–max normalisation, output mapped back to metres and resized back with
-nearest neighbour, as ``inference.py`` of the official code does).
+the preprocessing: ours (raw metres) or, for weights converted from the official checkpoint, the
+official inference's (mean ± c·std filter, nearest-neighbour hole filling, per-image min–max
+normalisation, output mapped back to metres, as ``inference.py`` of the official code does). Both
+resize the output back with nearest neighbour, so that no point lies between an object and what is
+behind it.
 """
 
 from __future__ import annotations
@@ -146,7 +147,9 @@ class DepthCompleter:
         with torch.inference_mode():
             pred = self.net(rgb_t.clamp(0.0, 1.0), depth_t)
             if (height, width) != (h, w):
-                pred = F.interpolate(pred[:, None], size=(height, width), mode="bilinear", align_corners=False)[:, 0]
+                # nearest, as the official inference: bilinear blends object and background depth
+                # at every edge into points that lie on neither (skirts in the grasp planner's cloud)
+                pred = F.interpolate(pred[:, None], size=(height, width), mode="nearest")[:, 0]
             pred = torch.nan_to_num(pred, nan=0.0, posinf=0.0, neginf=0.0).clamp_min(0.0)
         return pred.cpu().numpy().astype(np.float32, copy=False)
 
