@@ -33,11 +33,10 @@ from envs.backends import SIM_IMAGE_SIZE
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (DFNet-completed; needs weights from "
-              "scripts/train_dfnet.py), gt (simulated ground truth, an oracle), inpaint (OpenCV inpainting "
-              "of the missing pixels, a classical baseline). A comma list (e.g. raw,inpaint,gt) runs each "
-              "on identical scenes. Default inpaint: it needs no trained weights (no DFNet weights ship "
-              "with the project yet)")
+DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (DFNet-completed; the shipped weights "
+              "transcg/weights/dfnet.safetensors or --dfnet-weights), gt (simulated ground truth, an oracle), "
+              "inpaint (OpenCV inpainting of the missing pixels, a classical baseline). A comma list (e.g. "
+              "raw,inpaint,gt) runs each on identical scenes. Default inpaint")
 DETECTOR_HELP = ("analytic (antipodal sampling on the cloud, grasping/baseline.py; needs no training) or "
                  "learned (GraspNet-baseline network; shipped weights grasping/weights/detector.safetensors, "
                  "see detector.json there). Default analytic: it scores higher than the shipped network "
