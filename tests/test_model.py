@@ -1,5 +1,7 @@
 """DFNet architecture, weights I/O, fast inference paths, surface normals and the loss."""
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -37,6 +39,44 @@ def test_output_shape_any_size(h, w):
         out4 = model(rgb, depth[:, None])
     assert out.shape == (2, h, w) and out.dtype == torch.float32
     torch.testing.assert_close(out, out4)
+
+
+@pytest.mark.parametrize("h,w", [(48, 64), (37, 53)])
+def test_untrained_residual_dfnet_returns_the_input_depth(h, w):
+    torch.manual_seed(0)
+    net = DFNet(hidden=16, num_layers=2, growth=4, residual=True).eval()
+    depth = torch.rand(2, h, w) + 0.4
+    depth[:, :5] = 0.0  # missing: stays 0 until trained
+    with torch.no_grad():
+        torch.testing.assert_close(net(torch.rand(2, 3, h, w), depth), depth, atol=0, rtol=0)
+    assert net.config["residual"] and "residual" not in DFNet(hidden=16, num_layers=2, growth=4).config
+
+
+def _paths_here():
+    from transcg.cpu import cpu_features
+
+    f = cpu_features()
+    return ["fp32"] + (["bf16"] if f.bf16_native else []) + (["winograd"] if f.nnpack else []) + \
+        (["int8"] if f.int8 else [])
+
+
+@pytest.mark.parametrize("precision", _paths_here())
+def test_every_inference_path_adds_the_input_depth_of_a_residual_dfnet(precision, tmp_path):
+    torch.manual_seed(1)
+    net = DFNet(hidden=16, num_layers=2, growth=4, residual=True).eval()
+    torch.nn.init.normal_(net.head[-1].weight, std=0.2)  # a correction of a few cm, as after training
+    save_weights(net, tmp_path / "r.safetensors")
+    net = load_dfnet(tmp_path / "r.safetensors")
+    assert net.residual
+    rgb, depth = torch.rand(1, 3, 48, 64), torch.rand(1, 48, 64) + 0.5
+    with torch.inference_mode(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # int8 without a calibration file warns that it calibrates now
+        ref = net(rgb, depth)
+        out = build_inference_model(net, precision)(rgb, depth)
+    # bf16/int8 round the correction, never the sensor depth it is added to (bf16 would: 4-8 mm)
+    tolerance = {"fp32": 1e-5, "winograd": 1e-4, "bf16": 1e-3, "int8": 2e-3}[precision]
+    assert (out - ref).abs().max() < tolerance
+    assert (ref - depth).abs().max() > 10 * tolerance  # the correction is not negligible
 
 
 def test_depth_is_used():

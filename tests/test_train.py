@@ -261,3 +261,18 @@ def test_validation_scenes_stay_put_as_the_dataset_grows(monkeypatch):
     assert small and small <= large  # earlier validation scenes remain validation scenes
     assert not (large - small) & set(range(1, 21))  # no earlier training scene became validation
     assert 2 <= len(large) <= 14  # about 10 % of 60
+
+
+def test_direct_weights_start_a_residual_dfnet_with_the_last_layer_zeroed(tiny_root, tmp_path):
+    train(_config(tiny_root, tmp_path / "direct", epochs=1))
+    direct = load_dfnet(tmp_path / "direct" / "last.safetensors").state_dict()
+    residual_model = {"hidden": 16, "num_layers": 2, "growth": 4, "residual": True}
+    train(_config(tiny_root, tmp_path / "residual", epochs=1, lr=1e-12, max_steps_per_epoch=1,
+                  init_weights=str(tmp_path / "direct" / "last.safetensors"), model=residual_model,
+                  loss_region="all"))
+    net = load_dfnet(tmp_path / "residual" / "last.safetensors")
+    assert net.residual and net.config["residual"]
+    after = net.state_dict()
+    assert after["head.1.weight"].abs().max() < 1e-6 and after["head.1.bias"].abs().max() < 1e-6
+    conv = next(k for k in direct if k.endswith("0.weight") and not k.startswith("head"))
+    torch.testing.assert_close(after[conv], direct[conv], atol=1e-6, rtol=0)

@@ -150,15 +150,22 @@ class InferenceDFNet(nn.Module):
         net = fold_batchnorm(model)
         final_conv = copy.deepcopy(net.head[-1]).float()
         net = (fuse_for_inference(net) if channels_last and fuse else net).to(dtype=dtype, memory_format=memory_format)
+        # a residual DFNet adds the input depth here, in float32: in bf16 it would be rounded to 4–8 mm;
+        # its last conv gives a correction around 0 m, which bf16 rounds finely without an offset
+        self.residual, net.residual = net.residual, False
         if dtype != torch.float32:
-            net.head[-1] = OffsetOutputConv(final_conv, dtype).to(memory_format=memory_format)
+            offset_m = 0.0 if self.residual else 0.9
+            net.head[-1] = OffsetOutputConv(final_conv, dtype, offset_m).to(memory_format=memory_format)
         self.net = net
         self.dtype = dtype
         self.memory_format = memory_format
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         rgb = rgb.to(self.dtype).contiguous(memory_format=self.memory_format)
-        return self.net(rgb, depth.to(self.dtype)).float()
+        out = self.net(rgb, depth.to(self.dtype)).float()
+        if self.residual:
+            out = out + (depth[:, 0] if depth.dim() == 4 else depth).float()
+        return out
 
 
 def build_inference_model(

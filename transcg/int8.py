@@ -365,10 +365,11 @@ class Int8DFNet(nn.Module):
     dtype = torch.float32
     forward = DFNet.forward  # validation, padding to multiples of 16 and cropping; calls _forward_padded
 
-    def __init__(self, graph: torch.fx.GraphModule, calibration: Int8Calibration):
+    def __init__(self, graph: torch.fx.GraphModule, calibration: Int8Calibration, residual: bool = False):
         super().__init__()
         self.graph = graph
         self.calibration = calibration
+        self.residual = residual  # DFNet.forward adds the input depth (float32)
 
     def _forward_padded(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """rgb (B,3,H,W), depth (B,1,H,W), sides multiples of 16 -> (B,1,H,W) float32."""
@@ -402,4 +403,4 @@ def build_int8_dfnet(model: DFNet, calibration: Int8Calibration | None = None, w
         prepared = prepare(model, calibration.config)
         _apply(prepared, calibration)
         graph = convert_fx(prepared)
-    return Int8DFNet(graph, dataclasses.replace(calibration)).eval()
+    return Int8DFNet(graph, dataclasses.replace(calibration), residual=model.residual).eval()

@@ -101,18 +101,29 @@ class DFNet(nn.Module):
         init: ``"default"`` (PyTorch's initialisation) or ``"official"`` (the official code's: every
             dense-block convolution xavier-normal with zero bias, the rest PyTorch's; see
             :func:`official_init`). Only matters when training from scratch.
+        residual: predict a correction added to the input depth instead of the depth itself
+            (not in the paper; off by default and for the official checkpoint). The last
+            convolution starts at zero, so an untrained residual DFNet returns the sensor's depth
+            and training only has to learn where the sensor is wrong or missing: on a 2-core CPU,
+            where the paper's 42k steps are out of reach, the direct output stayed centimetres
+            off on the table that the sensor had right (docs/dfnet.md#residual-output).
 
     ``forward(rgb, depth)``:
         rgb: (B, 3, H, W) float in [0, 1].
         depth: (B, H, W) or (B, 1, H, W) float metres, 0 = missing.
-        returns: (B, H, W) refined depth in metres (same dtype as the input features).
+        returns: (B, H, W) refined depth in metres (same dtype as the input features; float32 or
+            wider for a residual DFNet, whose output adds the input depth).
     """
 
-    def __init__(self, hidden: int = 64, num_layers: int = 5, growth: int = 12, init: str = "default"):
+    def __init__(self, hidden: int = 64, num_layers: int = 5, growth: int = 12, init: str = "default",
+                 residual: bool = False):
         super().__init__()
         if init not in INITS:
             raise ValueError(f"DFNet init must be one of {INITS}, got {init!r}")
         self.config = {"hidden": hidden, "num_layers": num_layers, "growth": growth}
+        if residual:  # only then, so that the configs of direct weights stay as they were
+            self.config["residual"] = True
+        self.residual = bool(residual)
         args = (hidden, num_layers, growth)
         self.stem = conv_bn_relu(4, hidden, stride=2)
         self.down = nn.ModuleList(CDC(hidden, *args, stride=2) for _ in range(3))
@@ -122,6 +133,13 @@ class DFNet(nn.Module):
         self.head = nn.Sequential(conv_bn_relu(hidden, hidden), nn.Conv2d(hidden, 1, kernel_size=1))
         if init == "official":
             official_init(self)
+        if residual:
+            self.zero_output()
+
+    def zero_output(self) -> None:
+        """Zero the last convolution: a residual DFNet then returns its input depth unchanged."""
+        nn.init.zeros_(self.head[-1].weight)
+        nn.init.zeros_(self.head[-1].bias)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         if depth.dim() == 3:
@@ -139,6 +157,8 @@ class DFNet(nn.Module):
             rgb = F.pad(rgb, (0, pad_w, 0, pad_h), mode="replicate")
             depth = F.pad(depth, (0, pad_w, 0, pad_h), mode="replicate")
         out = self._forward_padded(rgb, depth.to(rgb.dtype))
+        if self.residual:
+            out = out + depth  # the input depth at its own precision (float32), not the features'
         return out[:, 0, :height, :width]
 
     def _forward_padded(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:

@@ -334,10 +334,16 @@ def _initial_model(config: TrainConfig) -> DFNet:
     if config.init_weights is None:
         return DFNet(**config.model, init=config.init)
     model = load_dfnet(config.init_weights).train()
-    if model.config != DFNet(**config.model).config:
-        raise ValueError(f"init_weights {config.init_weights} holds DFNet{model.config}, "
-                         f"but TrainConfig.model is {config.model}")
-    return model
+    wanted = DFNet(**config.model)
+    if model.config == wanted.config:
+        return model
+    if {**model.config, "residual": True} == wanted.config:
+        # direct weights as the start of a residual DFNet: every layer kept, the last one zeroed
+        wanted.load_state_dict(model.state_dict())
+        wanted.zero_output()
+        return wanted.train()
+    raise ValueError(f"init_weights {config.init_weights} holds DFNet{model.config}, "
+                     f"but TrainConfig.model is {config.model}")
 
 
 def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn, optimizer, scheduler,

@@ -177,6 +177,7 @@ class WinogradDFNet(nn.Module):
         self.up = nn.ModuleList(_Block(b) for b in folded.up)
         self.head = _Conv3x3(folded.head[0][0])
         self.final = _Conv1x1(folded.head[1], relu=False)
+        self.residual = folded.residual  # DFNet.forward adds the input depth
 
     def _forward_padded(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """rgb (B,3,H,W), depth (B,1,H,W), sides multiples of 16 -> (B,1,H,W) float32."""
