@@ -9,7 +9,7 @@ import torch
 from conftest import requires_bf16
 from transcg.fast_inference import build_inference_model, fold_batchnorm
 from transcg.loss import DFNetLoss, LossConfig, depth_loss
-from transcg.model import DFNet, count_parameters, load_dfnet, save_weights
+from transcg.model import DFNet, count_parameters, fill_missing_depth, load_dfnet, save_weights
 from transcg.normals import normal_valid_mask, normals_from_depth, normals_from_depth_np
 
 
@@ -46,10 +46,28 @@ def test_untrained_residual_dfnet_returns_the_input_depth(h, w):
     torch.manual_seed(0)
     net = DFNet(hidden=16, num_layers=2, growth=4, residual=True).eval()
     depth = torch.rand(2, h, w) + 0.4
-    depth[:, :5] = 0.0  # missing: stays 0 until trained
+    depth[:, :5] = 0.0  # missing rows: filled from the valid ones below
     with torch.no_grad():
-        torch.testing.assert_close(net(torch.rand(2, 3, h, w), depth), depth, atol=0, rtol=0)
+        out = net(torch.rand(2, 3, h, w), depth)
+    valid = depth > 0
+    torch.testing.assert_close(out[valid], depth[valid], atol=0, rtol=0)
+    assert (out[~valid] >= 0.4).all() and (out[~valid] <= 1.4).all()
     assert net.config["residual"] and "residual" not in DFNet(hidden=16, num_layers=2, growth=4).config
+
+
+def test_fill_missing_depth_keeps_valid_pixels_and_fills_holes_from_their_surroundings():
+    depth = torch.zeros(1, 1, 32, 48)
+    depth[..., 3, 5] = 0.8
+    torch.testing.assert_close(fill_missing_depth(depth), torch.full_like(depth, 0.8))  # one valid pixel
+    depth = torch.full((1, 1, 32, 48), 0.6)
+    depth[..., :, 24:] = 1.2
+    depth[..., 10:20, 4:12] = 0.0   # a hole inside the 0.6 m half
+    depth[..., 10:20, 36:44] = 0.0  # and one inside the 1.2 m half
+    filled = fill_missing_depth(depth)
+    assert torch.equal(filled[depth > 0], depth[depth > 0])
+    torch.testing.assert_close(filled[..., 10:20, 4:12], torch.full((1, 1, 10, 8), 0.6))
+    torch.testing.assert_close(filled[..., 10:20, 36:44], torch.full((1, 1, 10, 8), 1.2))
+    assert torch.equal(fill_missing_depth(torch.zeros(2, 1, 16, 16)), torch.zeros(2, 1, 16, 16))
 
 
 def _paths_here():

@@ -24,7 +24,7 @@ from torch import nn
 
 from transcg.cpu import fused_ops_run, resolve_conv_path
 from transcg.int8 import Int8Calibration, build_int8_dfnet, find_calibration
-from transcg.model import DFNet
+from transcg.model import DFNet, fill_missing_depth
 from transcg.winograd import WinogradDFNet
 
 
@@ -164,7 +164,7 @@ class InferenceDFNet(nn.Module):
         rgb = rgb.to(self.dtype).contiguous(memory_format=self.memory_format)
         out = self.net(rgb, depth.to(self.dtype)).float()
         if self.residual:
-            out = out + (depth[:, 0] if depth.dim() == 4 else depth).float()
+            out = out + fill_missing_depth(depth if depth.dim() == 4 else depth[:, None])[:, 0]
         return out
 
 

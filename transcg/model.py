@@ -101,10 +101,11 @@ class DFNet(nn.Module):
         init: ``"default"`` (PyTorch's initialisation) or ``"official"`` (the official code's: every
             dense-block convolution xavier-normal with zero bias, the rest PyTorch's; see
             :func:`official_init`). Only matters when training from scratch.
-        residual: predict a correction added to the input depth instead of the depth itself
-            (not in the paper; off by default and for the official checkpoint). The last
-            convolution starts at zero, so an untrained residual DFNet returns the sensor's depth
-            and training only has to learn where the sensor is wrong or missing: on a 2-core CPU,
+        residual: predict a correction added to the input depth, its holes filled
+            (:func:`fill_missing_depth`), instead of the depth itself (not in the paper; off by
+            default and for the official checkpoint). The last convolution starts at zero, so an
+            untrained residual DFNet returns the sensor's depth with its holes filled, and training
+            only has to learn where the sensor is wrong: on a 2-core CPU,
             where the paper's 42k steps are out of reach, the direct output stayed centimetres
             off on the table that the sensor had right (docs/dfnet.md#residual-output).
 
@@ -137,7 +138,7 @@ class DFNet(nn.Module):
             self.zero_output()
 
     def zero_output(self) -> None:
-        """Zero the last convolution: a residual DFNet then returns its input depth unchanged."""
+        """Zero the last convolution: a residual DFNet then returns its input depth, holes filled."""
         nn.init.zeros_(self.head[-1].weight)
         nn.init.zeros_(self.head[-1].bias)
 
@@ -157,8 +158,8 @@ class DFNet(nn.Module):
             rgb = F.pad(rgb, (0, pad_w, 0, pad_h), mode="replicate")
             depth = F.pad(depth, (0, pad_w, 0, pad_h), mode="replicate")
         out = self._forward_padded(rgb, depth.to(rgb.dtype))
-        if self.residual:
-            out = out + depth  # the input depth at its own precision (float32), not the features'
+        if self.residual:  # the filled input depth in float32, not at the features' precision
+            out = out + fill_missing_depth(depth)
         return out[:, 0, :height, :width]
 
     def _forward_padded(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
@@ -177,6 +178,27 @@ class DFNet(nn.Module):
         for level in range(1, 4):
             h = self.up[level](torch.cat([h, skips[3 - level]], dim=1), pyramid[4 - level])
         return self.head(h)
+
+
+def fill_missing_depth(depth: torch.Tensor) -> torch.Tensor:
+    """Missing pixels (0) filled from their nearest valid surroundings, coarse to fine (push-pull).
+
+    The base a residual DFNet corrects: with holes left at 0 the network would have to produce the
+    whole depth there from a zero start. Valid pixels are kept exactly; a hole takes the mean of
+    the valid depth in the smallest 2^k block around it that has any. depth: (B, 1, H, W) metres,
+    0 = missing -> (B, 1, H, W) float32 metres; an image with no valid pixel stays 0.
+    """
+    depth = depth.float()
+    levels, d, w = [], depth, (depth > 0).float()
+    while max(d.shape[-2:]) > 1 and bool((w == 0).any()):
+        levels.append((d, w))
+        kernel = tuple(2 if side > 1 else 1 for side in d.shape[-2:])
+        weight = F.avg_pool2d(w, kernel, ceil_mode=True)
+        d = F.avg_pool2d(d * w, kernel, ceil_mode=True) / weight.clamp_min(1e-12)
+        w = (weight > 0).float()
+    for fine, valid in reversed(levels):
+        d = torch.where(valid > 0, fine, F.interpolate(d, size=fine.shape[-2:], mode="nearest"))
+    return d
 
 
 def official_init(model: nn.Module) -> None:
