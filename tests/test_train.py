@@ -165,7 +165,7 @@ def test_eval_script_prints_table_row_and_writes_error_maps(tiny_root, tmp_path,
                  "--image-size", *map(str, SIZE), "--error-maps", str(tmp_path / "maps"), "--num", "1",
                  "--precision", "fp32", "--markdown"])
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0].startswith("D435 (test split, 2 images)")
+    assert lines[0] == "D435 (test split, 2 images, transparent mask)"
     assert lines[1].split()[:4] == ["method", "RMSE", "REL", "MAE"]
     assert [ln.split()[0] for ln in lines[2:5]] == ["raw", "inpainting", "DFNet"]
     results = json.loads(lines[-1])["results"]
