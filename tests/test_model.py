@@ -211,6 +211,24 @@ def test_loss_values():
         LossConfig(beta=-1.0)
 
 
+def test_l1_depth_loss_takes_the_median_where_mse_takes_the_mean():
+    batch = _batch()
+    l1, mse = DFNetLoss(LossConfig(beta=0.0, depth_norm="l1")), DFNetLoss(LossConfig(beta=0.0))
+    assert l1(batch["depth_gt"] - 0.1, batch)[1]["loss_depth"] == pytest.approx(0.1, rel=1e-4)
+    # a quarter of the pixels 0.4 m too far (the sensor through glass): the best constant shift
+    # is 0 under L1 (the median) and 0.1 m under MSE (the mean)
+    truth = batch["depth_gt"]
+    far = truth.clone()
+    far[:, : far.shape[1] // 4] += 0.4
+    batch = dict(batch, depth_gt=far)
+    shifts = torch.linspace(-0.05, 0.2, 26)
+    best = {name: shifts[int(torch.stack([fn(truth + s, batch)[0] for s in shifts]).argmin())].item()
+            for name, fn in (("l1", l1), ("mse", mse))}
+    assert best["l1"] == pytest.approx(0.0, abs=0.011) and best["mse"] == pytest.approx(0.1, abs=0.011)
+    with pytest.raises(ValueError, match="depth_norm"):
+        LossConfig(depth_norm="huber")
+
+
 def test_loss_gradients_finite_with_holes():
     batch = _batch()
     batch["depth_gt"][:, :5, :5] = 0

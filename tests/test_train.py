@@ -125,6 +125,8 @@ def test_config_validation_and_json():
         TrainConfig(data_root="x", out_dir="y", batch_size=0)
     with pytest.raises(ValueError, match="loss_region"):
         TrainConfig(data_root="x", out_dir="y", loss_region="everything")
+    with pytest.raises(ValueError, match="depth_norm"):
+        TrainConfig(data_root="x", out_dir="y", depth_norm="l3")
     with pytest.raises(ValueError, match="unknown"):
         TrainConfig.from_dict({"data_root": "x", "out_dir": "y", "lerning_rate": 1})
     cfg = TrainConfig.from_dict({"data_root": "x", "out_dir": "y", "milestones": [2, 4]})

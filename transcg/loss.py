@@ -1,6 +1,6 @@
 """The DFNet training loss (docs/architecture.md#loss): L = L_d + β·L_s, β = 0.001.
 
-L_d is the mean squared depth error over ``loss_mask`` (valid ground truth inside the depth range,
+L_d is the mean squared depth error (``LossConfig.depth_norm="l1"``: the mean absolute error) over ``loss_mask`` (valid ground truth inside the depth range,
 restricted to the transparent mask in cluttered scenes; the dataset builds that mask). L_s is the
 mean of (1 − cos) between the surface normals of the prediction and of the ground truth, both from
 back-projected points with the working-resolution intrinsics, over the same mask where the ground
@@ -26,9 +26,15 @@ def _masked_image_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor
     return (per_image * nonempty).sum() / nonempty.sum().clamp_min(1.0)
 
 
-def depth_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """L_d: masked MSE (m²). pred, gt (B, H, W) metres; mask (B, H, W) bool."""
-    return _masked_image_mean((pred - gt) ** 2, mask)
+#: The depth term's norms: "mse" (the paper's, m²) or "l1" (mean absolute error, m).
+DEPTH_NORMS = ("mse", "l1")
+
+
+def depth_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, norm: str = "mse") -> torch.Tensor:
+    """L_d: masked MSE (m²), or with ``norm="l1"`` the masked mean absolute error (m).
+    pred, gt (B, H, W) metres; mask (B, H, W) bool."""
+    diff = pred - gt
+    return _masked_image_mean(diff ** 2 if norm == "mse" else diff.abs(), mask)
 
 
 def normal_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, fx, fy, cx, cy) -> torch.Tensor:
@@ -44,13 +50,22 @@ def normal_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, fx, fy
 
 @dataclass(frozen=True)
 class LossConfig:
-    """β weights the surface-normal term (paper: 0.001)."""
+    """β weights the surface-normal term (paper: 0.001); ``depth_norm`` is the depth term's norm.
+
+    "mse" is the paper's. "l1" is for a network too briefly trained to tell glass from what the
+    sensor had right (a CPU run): a pixel it cannot place gets the median of its possible
+    corrections under L1, which is zero where most pixels need none, but their mean under MSE,
+    which shifts the whole table towards the glass's large corrections.
+    """
 
     beta: float = 0.001
+    depth_norm: str = "mse"
 
     def __post_init__(self):
         if not self.beta >= 0:
             raise ValueError(f"LossConfig.beta must be >= 0, got {self.beta}")
+        if self.depth_norm not in DEPTH_NORMS:
+            raise ValueError(f"LossConfig.depth_norm must be one of {DEPTH_NORMS}, got {self.depth_norm!r}")
 
 
 class DFNetLoss(torch.nn.Module):
@@ -67,7 +82,7 @@ class DFNetLoss(torch.nn.Module):
 
     def forward(self, pred: torch.Tensor, batch: dict) -> tuple[torch.Tensor, dict]:
         gt, mask = batch["depth_gt"], batch["loss_mask"].bool()
-        l_d = depth_loss(pred, gt, mask)
+        l_d = depth_loss(pred, gt, mask, self.config.depth_norm)
         if self.config.beta > 0:
             l_s = normal_loss(pred, gt, mask, batch["fx"], batch["fy"], batch["cx"], batch["cy"])
         else:

@@ -60,6 +60,8 @@ class TrainConfig:
     milestones: tuple[int, ...] = (5, 15, 25, 35)
     gamma: float = 0.2
     beta: float = 0.001
+    #: The depth term's norm (``transcg.loss.DEPTH_NORMS``): "mse" as the paper, or "l1".
+    depth_norm: str = "mse"
     #: Pixels of the depth loss (``transcg.training_data.LOSS_REGIONS``): "official" as the paper,
     #: "all" valid ground truth for simulated datasets.
     loss_region: str = "official"
@@ -104,6 +106,7 @@ class TrainConfig:
             raise ValueError("TrainConfig.max_steps_per_epoch must be >= 1 or None")
         if self.eval_split not in (None, "val", "test"):
             raise ValueError(f"TrainConfig.eval_split must be 'val', 'test' or None, got {self.eval_split!r}")
+        LossConfig(beta=self.beta, depth_norm=self.depth_norm)  # validates them
         if self.loss_region not in LOSS_REGIONS:
             raise ValueError(f"TrainConfig.loss_region must be one of {LOSS_REGIONS}, got {self.loss_region!r}")
         if self.init not in INITS:
@@ -308,7 +311,7 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed)
     loader = DataLoader(train_set, batch_size=config.batch_size // world, sampler=sampler,
                         num_workers=config.num_workers, pin_memory=device.type == "cuda", drop_last=False)
-    loss_fn = DFNetLoss(LossConfig(beta=config.beta))
+    loss_fn = DFNetLoss(LossConfig(beta=config.beta, depth_norm=config.depth_norm))
     rows = [r for r in read_log(out_dir) if r["epoch"] < start_epoch] if rank == 0 else []
     tb = _tensorboard(out_dir) if rank == 0 else None
     row = rows[-1] if rows else {}
