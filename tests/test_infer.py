@@ -46,6 +46,16 @@ def test_output_is_resized_back_without_inventing_depths(completer):
     np.testing.assert_array_equal(out[1::2, 1::2], small)
 
 
+def test_depth_measured_beyond_the_range_comes_back_as_measured(completer):
+    """The floor behind the table is not a hole: the network would put a surface in front of it."""
+    rgb, depth = _images(48, 64)
+    depth[:, :10] = 2.5   # beyond the default 1.5 m
+    depth[:, 10:20] = 0.0  # missing: completed
+    out = completer.complete(rgb, depth)
+    assert np.array_equal(out[:, :10], depth[:, :10])
+    assert (out[:, 10:20] != 0).any()
+
+
 def test_batch_matches_single(completer):
     rgb, depth = _images(30, 40, b=3)
     batched = completer.complete(rgb, depth)

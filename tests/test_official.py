@@ -213,7 +213,8 @@ def test_depth_completer_keeps_metres_for_our_weights(converted, tmp_path):
     clean = np.where((depth >= 0.3) & (depth <= 1.5), depth, 0).astype(np.float32)
     with torch.no_grad():
         expected = model(torch.from_numpy(rgb).permute(2, 0, 1)[None].float() / 255, torch.from_numpy(clean)[None])[0]
-    np.testing.assert_allclose(completer.complete(rgb, depth), expected.clamp_min(0).numpy(), atol=2e-5)
+    expected = np.where(depth > 1.5, depth, expected.clamp_min(0).numpy())  # measured beyond the range: kept
+    np.testing.assert_allclose(completer.complete(rgb, depth), expected, atol=2e-5)
 
 
 def test_official_initialisation_is_xavier_normal_on_dense_blocks():

@@ -2,8 +2,9 @@
 
 As in the paper's grasping pipeline, the images are resized to the working size (320×240), DFNet
 runs there, and the refined depth is resized back to the input size. Input depth outside the
-training depth range ([0.3, 1.5] m by default) is treated as missing, exactly like the dataset's
-preprocessing; NaN and ±inf are treated as missing too. The output never contains NaN: pixels are
+training depth range ([0.3, 1.5] m by default) is treated as missing by the network, exactly like
+the dataset's preprocessing, and for our weights depth measured beyond the range is returned as
+measured; NaN and ±inf are treated as missing. The output never contains NaN: pixels are
 float32 metres ≥ 0.
 
 The weights' input convention (:mod:`transcg.convention`, from the config JSON beside them) picks
@@ -118,7 +119,8 @@ class DepthCompleter:
             depth: H×W or B×H×W raw depth in metres, float; 0 or NaN = missing.
 
         Returns:
-            float32 refined depth in metres with the shape of ``depth``; no NaN, values ≥ 0.
+            float32 refined depth in metres with the shape of ``depth``; no NaN, values ≥ 0; depth
+            measured beyond the range comes back unchanged (not for official weights).
 
         Raises:
             DepthInputError: wrong type, dtype, shape, mismatched sizes, or depth in millimetres.
@@ -131,8 +133,15 @@ class DepthCompleter:
         return out[0] if single else out
 
     def _run(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        if self.convention.official:
+        if self.convention.official:  # exactly the official inference
             return self._run_official(rgb, depth)
+        # The sensor measured these beyond the network's range (floor or wall behind the table): the
+        # network saw them as holes and would invent a nearer surface there, which a grasp planner
+        # takes for an object floating above the table's far edge. They are returned as measured.
+        far = np.isfinite(depth) & (depth > self.depth_range[1])
+        return np.where(far, depth, self._run_ours(rgb, depth)).astype(np.float32, copy=False)
+
+    def _run_ours(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         height, width = depth.shape[1:]
         w, h = self.image_size
         rgb_t = torch.from_numpy(rgb).to(self.device).permute(0, 3, 1, 2)
