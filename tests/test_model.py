@@ -86,7 +86,8 @@ def test_every_inference_path_adds_the_input_depth_of_a_residual_dfnet(precision
     save_weights(net, tmp_path / "r.safetensors")
     net = load_dfnet(tmp_path / "r.safetensors")
     assert net.residual
-    rgb, depth = torch.rand(1, 3, 48, 64), torch.rand(1, 48, 64) + 0.5
+    rgb, depth = torch.rand(1, 3, 37, 53), torch.rand(1, 37, 53) + 0.5
+    depth[:, 30:, 40:] = 0.0  # a hole at the padded corner: filled the same way on every path
     with torch.inference_mode(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # int8 without a calibration file warns that it calibrates now
         ref = net(rgb, depth)

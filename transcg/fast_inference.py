@@ -24,7 +24,7 @@ from torch import nn
 
 from transcg.cpu import fused_ops_run, resolve_conv_path
 from transcg.int8 import Int8Calibration, build_int8_dfnet, find_calibration
-from transcg.model import DFNet, fill_missing_depth
+from transcg.model import DFNet
 from transcg.winograd import WinogradDFNet
 
 
@@ -150,11 +150,9 @@ class InferenceDFNet(nn.Module):
         net = fold_batchnorm(model)
         final_conv = copy.deepcopy(net.head[-1]).float()
         net = (fuse_for_inference(net) if channels_last and fuse else net).to(dtype=dtype, memory_format=memory_format)
-        # a residual DFNet adds the input depth here, in float32: in bf16 it would be rounded to 4–8 mm;
-        # its last conv gives a correction around 0 m, which bf16 rounds finely without an offset
-        self.residual, net.residual = net.residual, False
         if dtype != torch.float32:
-            offset_m = 0.0 if self.residual else 0.9
+            # a residual DFNet's last conv gives a correction around 0 m, which bf16 rounds finely
+            offset_m = 0.0 if net.residual else 0.9
             net.head[-1] = OffsetOutputConv(final_conv, dtype, offset_m).to(memory_format=memory_format)
         self.net = net
         self.dtype = dtype
@@ -162,10 +160,9 @@ class InferenceDFNet(nn.Module):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         rgb = rgb.to(self.dtype).contiguous(memory_format=self.memory_format)
-        out = self.net(rgb, depth.to(self.dtype)).float()
-        if self.residual:
-            out = out + fill_missing_depth(depth if depth.dim() == 4 else depth[:, None])[:, 0]
-        return out
+        # depth stays float32: DFNet.forward casts it to the features' dtype, and a residual DFNet
+        # adds it in float32 (in bf16 it would be rounded to 4–8 mm)
+        return self.net(rgb, depth.float()).float()
 
 
 def build_inference_model(
