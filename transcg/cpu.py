@@ -15,8 +15,8 @@ is emulated and slower than fp32. So every fast path in ``transcg`` and ``graspi
   oneDNN's direct ones (measured with ``scripts/bench_dfnet.py``; with AVX-512 oneDNN has twice the
   vector width and NNPACK none of it). :func:`resolve_conv_path` turns both into DFNet's path;
 - ``int8``: torch's FX quantisation and its oneDNN quantized engine run an int8 convolution here
-  (probed): DFNet's int8 path (:mod:`transcg.int8`), the fastest within 1 % of fp32 on CPUs without
-  native bf16.
+  (probed): DFNet's int8 path (:mod:`transcg.int8`), the fastest within 1 % of fp32 on every CPU
+  measured, AMX included.
 
 The answers are computed once per process. ``ONEDNN_MAX_CPU_ISA`` and ``ATEN_CPU_CAPABILITY``
 restrict a bigger CPU to a smaller instruction set (CI uses ``AVX2`` to test the fallbacks on a
