@@ -78,7 +78,9 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", type=Path, help="trained weights; default: fit a fresh DFNet for --fit-steps")
     p.add_argument("--fit-steps", type=int, default=80)
-    p.add_argument("--frames", type=int, default=12, help="320×240 frames for the metrics (6 left int8 at 1.0 %% on δ noise)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="320×240 frames for the metrics (default 12 test frames with --data-root, on 6 int8's "
+                        "δ moved 1.0 %% by noise; 6 synthetic frames without)")
     p.add_argument("--data-root", type=Path, help="metrics on --frames test-split frames of this dataset, not synthetic")
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--threads", type=int, default=2)
@@ -104,8 +106,9 @@ def main(argv=None) -> None:
     int8_source = "weights" if calibration is not None else "synthetic frames"
     if calibration is None and cpu_features().int8:
         calibration = calibrate(model, synthetic_frames(4, seed=args.seed + 20_000))
-    batch = (test_frames(args.data_root, args.frames) if args.data_root
-             else synthetic_batch(args.frames, 320, 240, seed=args.seed + 10_000))
+    frames = args.frames or (12 if args.data_root else 6)
+    batch = (test_frames(args.data_root, frames) if args.data_root
+             else synthetic_batch(frames, 320, 240, seed=args.seed + 10_000))
     rgb1, depth1 = batch["rgb"][:1], batch["depth"][:1]
     gflop = count_flops(model, rgb1, depth1) / 1e9
     roof = {torch.float32: matmul_gflops(torch.float32)}
