@@ -97,8 +97,8 @@ def main(argv=None) -> None:
     precision = resolve_conv_path(args.precision, args.device, int8_calibrated=calibration is not None)
     groups = list(next(iter(results.values())))
     width = max(12, *(len(names[m]) for m in args.methods))
+    pixels = "transparent mask" if args.region == "mask" else "all valid pixels"
     for group in groups:
-        pixels = "transparent mask" if args.region == "mask" else "all valid pixels"
         print(f"\n{group} ({args.split} split, {results[args.methods[0]][group]['num_images']} images, {pixels})")
         print(f"{'method':<{width}}" + TABLE_HEADER[12:])  # the header's first 12 characters: the method column
         for method in args.methods:

@@ -281,7 +281,7 @@ def resolve_conv_path(precision: str, device: str | torch.device = "cpu", compil
                 f"precision='int8' needs torch's oneDNN int8 convolutions on a CPU (device {device}"
                 f"{'; ' + features.int8_missing if features.int8_missing else ''}). Use precision='auto' or 'fp32'.")
         return "int8"
-    # int8 was measured faster than bf16 on AMX too (33 against 49 ms at 2 spinning threads,
+    # int8 was measured faster than bf16 on AMX too (36.9 against 47.6 ms at 2 spinning threads,
     # docs/cpu.md#figures), so with a calibration it comes first on every CPU where it runs
     if precision == "auto" and device.type == "cpu" and not compile and int8_calibrated and cpu_features().int8:
         return "int8"

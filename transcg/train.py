@@ -40,7 +40,7 @@ from torch.utils.data import DataLoader, DistributedSampler, Subset
 
 from transcg.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from transcg.cpu import resolve_precision
-from transcg.training_data import LOSS_REGIONS, TransCGDataset
+from transcg.training_data import TransCGDataset, check_loss_region
 from transcg.loss import DFNetLoss, LossConfig
 from transcg.metrics import MetricAccumulator
 from transcg.io import atomic_write_text
@@ -107,8 +107,7 @@ class TrainConfig:
         if self.eval_split not in (None, "val", "test"):
             raise ValueError(f"TrainConfig.eval_split must be 'val', 'test' or None, got {self.eval_split!r}")
         LossConfig(beta=self.beta, depth_norm=self.depth_norm)  # validates them
-        if self.loss_region not in LOSS_REGIONS:
-            raise ValueError(f"TrainConfig.loss_region must be one of {LOSS_REGIONS}, got {self.loss_region!r}")
+        check_loss_region(self.loss_region)
         if self.init not in INITS:
             raise ValueError(f"TrainConfig.init must be one of {INITS}, got {self.init!r}")
         if self.eval_split == "val" and self.val_fraction <= 0:

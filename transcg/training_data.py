@@ -44,6 +44,12 @@ MASK_CROP_PROB = 0.8
 LOSS_REGIONS = ("official", "all")
 
 
+def check_loss_region(loss_region: str) -> None:
+    """Raise ValueError unless ``loss_region`` is one of :data:`LOSS_REGIONS`."""
+    if loss_region not in LOSS_REGIONS:
+        raise ValueError(f"loss_region must be one of {LOSS_REGIONS}, got {loss_region!r}")
+
+
 @dataclass(frozen=True)
 class Augmentation:
     """Training augmentations (paper: flips, rotation, noise, chromatic changes in HLS space).
@@ -126,8 +132,7 @@ def augment(maps: dict, K: np.ndarray, rng: np.random.Generator, aug: Augmentati
 def to_sample_dict(rgb, depth, depth_gt, mask, K, cluttered: bool, depth_min: float, depth_max: float,
                    loss_region: str = "official") -> dict:
     """Build the training dict (see :class:`TransCGDataset`) from maps already at the working size."""
-    if loss_region not in LOSS_REGIONS:
-        raise ValueError(f"loss_region must be one of {LOSS_REGIONS}, got {loss_region!r}")
+    check_loss_region(loss_region)
     def clip_range(d):
         return np.where((d >= depth_min) & (d <= depth_max), d, 0.0).astype(np.float32)
 
@@ -229,8 +234,7 @@ class TransCGDataset(Dataset):
             raise ValueError(f"crop_size must be (width, height), multiples of 16, got {crop_size}")
         if split == "val" and val_fraction <= 0:
             raise ValueError("split='val' needs val_fraction > 0")
-        if loss_region not in LOSS_REGIONS:
-            raise ValueError(f"loss_region must be one of {LOSS_REGIONS}, got {loss_region!r}")
+        check_loss_region(loss_region)
         self.root, self.split, self.loss_region = root, split, loss_region
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min, self.depth_max = float(depth_min), float(depth_max)
