@@ -1,5 +1,6 @@
 """DFNet training: a tiny run, resume after an interruption, config parsing, DDP with 2 gloo processes."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -278,3 +279,28 @@ def test_direct_weights_start_a_residual_dfnet_with_the_last_layer_zeroed(tiny_r
     assert after["head.1.weight"].abs().max() < 1e-6 and after["head.1.bias"].abs().max() < 1e-6
     conv = next(k for k in direct if k.endswith("0.weight") and not k.startswith("head"))
     torch.testing.assert_close(after[conv], direct[conv], atol=1e-6, rtol=0)
+
+
+def test_extra_data_roots_join_training_and_validation(tiny_root, tmp_path):
+    """A second generation (another seed) adds its train and validation scenes; the test split
+    stays data_root's; each root keeps its own decoded cache."""
+    from transcg.train import _datasets
+    from transcg.training_data import TransCGDataset
+
+    second = _write_tiny_dataset(tmp_path / "second", seed=1)
+    config = _config(tiny_root, tmp_path / "run", extra_data_roots=(str(second),), cache_dir=str(tmp_path / "c"))
+    kw = dict(cameras=(1,), image_size=SIZE, val_fraction=0.1)
+    train_set, val_set = _datasets(config)
+    assert len(train_set) == len(TransCGDataset(tiny_root, "train", **kw)) + len(TransCGDataset(second, "train", **kw))
+    assert len(val_set) == 2 * len(TransCGDataset(tiny_root, "val", **kw))
+    last = TransCGDataset(second, "train", **kw)
+    torch.testing.assert_close(train_set[len(train_set) - 1]["depth_gt"], last[len(last) - 1]["depth_gt"])
+    assert (tmp_path / "c" / "second").is_dir()
+    _, test_set = _datasets(dataclasses.replace(config, eval_split="test"))
+    assert len(test_set) == len(TransCGDataset(tiny_root, "test", **kw))
+    train_set.set_epoch(3)
+    assert all(part.epoch == 3 for part in train_set.datasets)
+    row = train(config)
+    assert row["eval_num_images"] == len(val_set)
+    with pytest.raises(ValueError, match="different folders"):
+        _config(tiny_root, tmp_path / "x", extra_data_roots=(str(tiny_root),))

@@ -40,7 +40,7 @@ from torch.utils.data import DataLoader, DistributedSampler, Subset
 
 from transcg.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from transcg.cpu import resolve_precision
-from transcg.training_data import TransCGDataset, check_loss_region
+from transcg.training_data import DatasetUnion, TransCGDataset, check_loss_region
 from transcg.loss import DFNetLoss, LossConfig
 from transcg.metrics import MetricAccumulator
 from transcg.io import atomic_write_text
@@ -53,6 +53,11 @@ class TrainConfig:
 
     data_root: str
     out_dir: str
+    #: More datasets of the same layout and intrinsics (e.g. ``generate_dataset.py --seed 1``):
+    #: their train scenes join the training set and their validation scenes the validation set.
+    #: ``data_root``'s test split stays the held-out one; their decoded caches go to
+    #: ``cache_dir/<folder name>``.
+    extra_data_roots: tuple[str, ...] = ()
     epochs: int = 40
     batch_size: int = 32
     lr: float = 1e-3
@@ -112,6 +117,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.init must be one of {INITS}, got {self.init!r}")
         if self.eval_split == "val" and self.val_fraction <= 0:
             raise ValueError("TrainConfig.eval_split='val' needs val_fraction > 0")
+        roots = [Path(r).resolve() for r in (self.data_root, *self.extra_data_roots)]
+        if len({r.name for r in roots}) != len(roots):
+            raise ValueError(f"TrainConfig: data_root and extra_data_roots must be different folders "
+                             f"with different names (their caches are kept by name), got {[str(r) for r in roots]}")
 
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
@@ -143,17 +152,26 @@ def _device(config: TrainConfig, local_rank: int) -> torch.device:
 
 
 def _datasets(config: TrainConfig):
+    """(train, evaluation) datasets over ``data_root`` and ``extra_data_roots``; evaluation is None
+    without an evaluation split."""
     common = dict(cameras=config.cameras, scene_types=config.scene_types, image_size=config.image_size,
                   depth_min=config.depth_min, depth_max=config.depth_max, seed=config.seed,
-                  val_fraction=config.val_fraction, cache_dir=config.cache_dir, loss_region=config.loss_region)
-    train = TransCGDataset(config.data_root, split="train", augment=None if config.augment else False,
-                           crop_size=config.crop_size, **common)
+                  val_fraction=config.val_fraction, loss_region=config.loss_region)
+    roots = (config.data_root, *config.extra_data_roots)
+    caches = [config.cache_dir] + [None if config.cache_dir is None else str(Path(config.cache_dir) / Path(r).name)
+                                   for r in config.extra_data_roots]
+    train = DatasetUnion([TransCGDataset(root, split="train", augment=None if config.augment else False,
+                                         crop_size=config.crop_size, cache_dir=cache, **common)
+                          for root, cache in zip(roots, caches)])
+    if len(train) == 0:
+        raise ValueError(f"{', '.join(roots)}: the train split has no samples")
     evaluation = None
     if config.eval_split and config.eval_every:
-        evaluation = TransCGDataset(config.data_root, split=config.eval_split, augment=False, **common)
+        # the test split is data_root's alone: the extra datasets' test scenes may share its objects' draws
+        eval_roots = roots if config.eval_split == "val" else roots[:1]
+        evaluation = DatasetUnion([TransCGDataset(root, split=config.eval_split, augment=False, cache_dir=cache,
+                                                  **common) for root, cache in zip(eval_roots, caches)])
         evaluation = evaluation if len(evaluation) else None
-    if len(train) == 0:
-        raise ValueError(f"{config.data_root}: the train split has no samples")
     return train, evaluation
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import ConcatDataset, Dataset
 
 from transcg.layout import native_image_size, read_intrinsics, read_metadata, read_sample, sample_index
 from transcg.geometry import scale_intrinsics
@@ -306,3 +306,13 @@ class TransCGDataset(Dataset):
             if not path.is_file():
                 self._maps(i)
         return len(self)
+
+
+class DatasetUnion(ConcatDataset):
+    """Several :class:`TransCGDataset` as one (datasets generated with different seeds);
+    :meth:`set_epoch` reaches every part."""
+
+    def set_epoch(self, epoch: int) -> None:
+        """Use the augmentation random numbers of ``epoch`` in every part."""
+        for part in self.datasets:
+            part.set_epoch(epoch)
