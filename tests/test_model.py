@@ -230,6 +230,21 @@ def test_l1_depth_loss_takes_the_median_where_mse_takes_the_mean():
         LossConfig(depth_norm="huber")
 
 
+def test_mask_weight_weights_the_transparent_pixels():
+    """A quarter of the pixels transparent and 0.1 m off, the rest exact: the plain mean is
+    0.01/4 m²; with weight 3 the glass has 3·0.25 of 1.5 of the weight, so 0.005 m²."""
+    batch = _batch()
+    glass = torch.zeros_like(batch["loss_mask"])
+    glass[:, : glass.shape[1] // 4] = True
+    batch["depth_gt_mask"] = glass
+    pred = batch["depth_gt"] + 0.1 * glass
+    plain = DFNetLoss(LossConfig(beta=0.0))(pred, batch)[1]["loss_depth"]
+    weighted = DFNetLoss(LossConfig(beta=0.0, mask_weight=3.0))(pred, batch)[1]["loss_depth"]
+    assert plain == pytest.approx(0.0025, rel=1e-4) and weighted == pytest.approx(0.005, rel=1e-4)
+    with pytest.raises(ValueError, match="mask_weight"):
+        LossConfig(mask_weight=0.0)
+
+
 def test_loss_gradients_finite_with_holes():
     batch = _batch()
     batch["depth_gt"][:, :5, :5] = 0

@@ -17,11 +17,13 @@ import torch
 from transcg.normals import normal_valid_mask, normals_from_depth
 
 
-def _masked_image_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of (B, H, W) ``values`` over ``mask`` per image, averaged over non-empty images."""
+def _masked_image_mean(values: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean of (B, H, W) ``values`` over ``mask`` per image (weighted by ``weight`` (B, H, W) if
+    given), averaged over non-empty images."""
     m = mask.to(values.dtype)
     count = m.sum(dim=(1, 2))
-    per_image = (values * m).sum(dim=(1, 2)) / count.clamp_min(1.0)
+    w = m if weight is None else m * weight
+    per_image = (values * w).sum(dim=(1, 2)) / w.sum(dim=(1, 2)).clamp_min(1e-12)
     nonempty = (count > 0).to(values.dtype)
     return (per_image * nonempty).sum() / nonempty.sum().clamp_min(1.0)
 
@@ -30,11 +32,12 @@ def _masked_image_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor
 DEPTH_NORMS = ("mse", "l1")
 
 
-def depth_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, norm: str = "mse") -> torch.Tensor:
+def depth_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, norm: str = "mse",
+               weight: torch.Tensor | None = None) -> torch.Tensor:
     """L_d: masked MSE (m²), or with ``norm="l1"`` the masked mean absolute error (m).
-    pred, gt (B, H, W) metres; mask (B, H, W) bool."""
+    pred, gt (B, H, W) metres; mask (B, H, W) bool; weight (B, H, W) per-pixel weights or None."""
     diff = pred - gt
-    return _masked_image_mean(diff ** 2 if norm == "mse" else diff.abs(), mask)
+    return _masked_image_mean(diff ** 2 if norm == "mse" else diff.abs(), mask, weight)
 
 
 def normal_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, fx, fy, cx, cy) -> torch.Tensor:
@@ -50,29 +53,39 @@ def normal_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, fx, fy
 
 @dataclass(frozen=True)
 class LossConfig:
-    """β weights the surface-normal term (paper: 0.001); ``depth_norm`` is the depth term's norm.
+    """β weights the surface-normal term (paper: 0.001); ``depth_norm`` is the depth term's norm;
+    ``mask_weight`` weights the transparent mask's pixels against the others' 1 in the depth term.
 
     "mse" is the paper's. "l1" is for a network too briefly trained to tell glass from what the
     sensor had right (a CPU run): a pixel it cannot place gets the median of its possible
     corrections under L1, which is zero where most pixels need none, but their mean under MSE,
     which shifts the whole table towards the glass's large corrections.
+
+    ``mask_weight`` matters only where the loss covers more than the mask (isolated scenes, or
+    ``loss_region="all"``): there the glass is 5–25 % of the pixels, so at 1 (the paper's plain
+    mean) the network learns mostly to keep what the sensor had right; above 1 the glass's share
+    of the loss grows while every other pixel still pins the output to the truth.
     """
 
     beta: float = 0.001
     depth_norm: str = "mse"
+    mask_weight: float = 1.0
 
     def __post_init__(self):
         if not self.beta >= 0:
             raise ValueError(f"LossConfig.beta must be >= 0, got {self.beta}")
         if self.depth_norm not in DEPTH_NORMS:
             raise ValueError(f"LossConfig.depth_norm must be one of {DEPTH_NORMS}, got {self.depth_norm!r}")
+        if not self.mask_weight > 0:
+            raise ValueError(f"LossConfig.mask_weight must be > 0, got {self.mask_weight}")
 
 
 class DFNetLoss(torch.nn.Module):
     """L = L_d + β·L_s on a batch from :class:`transcg.training_data.TransCGDataset`.
 
     ``forward(pred, batch)``: pred (B, H, W) metres; batch holds ``depth_gt`` (B, H, W),
-    ``loss_mask`` (B, H, W) bool and ``fx, fy, cx, cy`` (B,). Returns ``(loss, parts)`` where
+    ``loss_mask`` (B, H, W) bool, ``depth_gt_mask`` (B, H, W) bool (the transparent mask, read
+    when ``mask_weight`` is not 1) and ``fx, fy, cx, cy`` (B,). Returns ``(loss, parts)`` where
     parts is ``{"loss": .., "loss_depth": .., "loss_normal": ..}`` as detached floats.
     """
 
@@ -82,7 +95,10 @@ class DFNetLoss(torch.nn.Module):
 
     def forward(self, pred: torch.Tensor, batch: dict) -> tuple[torch.Tensor, dict]:
         gt, mask = batch["depth_gt"], batch["loss_mask"].bool()
-        l_d = depth_loss(pred, gt, mask, self.config.depth_norm)
+        weight = None
+        if self.config.mask_weight != 1.0:
+            weight = 1.0 + (self.config.mask_weight - 1.0) * batch["depth_gt_mask"].to(pred.dtype)
+        l_d = depth_loss(pred, gt, mask, self.config.depth_norm, weight)
         if self.config.beta > 0:
             l_s = normal_loss(pred, gt, mask, batch["fx"], batch["fy"], batch["cx"], batch["cy"])
         else:

@@ -67,6 +67,9 @@ class TrainConfig:
     beta: float = 0.001
     #: The depth term's norm (``transcg.loss.DEPTH_NORMS``): "mse" as the paper, or "l1".
     depth_norm: str = "mse"
+    #: The transparent mask's weight in the depth term against the other loss pixels' 1
+    #: (``transcg.loss.LossConfig.mask_weight``; the paper's plain mean is 1).
+    mask_weight: float = 1.0
     #: Pixels of the depth loss (``transcg.training_data.LOSS_REGIONS``): "official" as the paper,
     #: "all" valid ground truth for simulated datasets.
     loss_region: str = "official"
@@ -111,7 +114,7 @@ class TrainConfig:
             raise ValueError("TrainConfig.max_steps_per_epoch must be >= 1 or None")
         if self.eval_split not in (None, "val", "test"):
             raise ValueError(f"TrainConfig.eval_split must be 'val', 'test' or None, got {self.eval_split!r}")
-        LossConfig(beta=self.beta, depth_norm=self.depth_norm)  # validates them
+        self.loss_config()  # validates them
         check_loss_region(self.loss_region)
         if self.init not in INITS:
             raise ValueError(f"TrainConfig.init must be one of {INITS}, got {self.init!r}")
@@ -121,6 +124,10 @@ class TrainConfig:
         if len({r.name for r in roots}) != len(roots):
             raise ValueError(f"TrainConfig: data_root and extra_data_roots must be different folders "
                              f"with different names (their caches are kept by name), got {[str(r) for r in roots]}")
+
+    def loss_config(self) -> LossConfig:
+        """The loss settings of this run."""
+        return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight)
 
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
@@ -328,7 +335,7 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed)
     loader = DataLoader(train_set, batch_size=config.batch_size // world, sampler=sampler,
                         num_workers=config.num_workers, pin_memory=device.type == "cuda", drop_last=False)
-    loss_fn = DFNetLoss(LossConfig(beta=config.beta, depth_norm=config.depth_norm))
+    loss_fn = DFNetLoss(config.loss_config())
     rows = [r for r in read_log(out_dir) if r["epoch"] < start_epoch] if rank == 0 else []
     tb = _tensorboard(out_dir) if rank == 0 else None
     row = rows[-1] if rows else {}
