@@ -190,3 +190,39 @@ def test_pinned_d435_bytes_for_the_same_seed(micro_dataset):
     found = _group_digests(root)["d435_raw"]
     print({"d435_raw": found})
     assert found == PINNED_D435_DIGEST, f"the D435's bytes changed for the same seed: {found}"
+
+
+def test_trials_preset_views_lie_in_its_elevation_range(tmp_path):
+    """The 'trials' preset's trajectory looks from 62–85° (±3° jitter) and 0.62–0.78 m (±3 cm),
+    as the grasp trials' camera does, instead of the default 30–70°."""
+    from sim.generate.worker import build_scene, trajectory_path
+
+    config = preset("trials", scenes=1)
+    plan = plan_scenes(config)[0]
+    build_scene(tmp_path, plan, config)
+    eyes = np.load(trajectory_path(tmp_path, plan.scene_id))[:, :3, 3] - np.array([0.0, 0.0, 0.04])
+    radius = np.linalg.norm(eyes, axis=1)
+    elevation = np.degrees(np.arcsin(eyes[:, 2] / radius))
+    assert len(eyes) == config.perspectives
+    assert elevation.min() > 62.0 - 3.5 and elevation.max() < 85.0 + 3.5 and elevation.max() > 75.0
+    assert radius.min() > 0.62 - 0.04 and radius.max() < 0.78 + 0.04
+    with pytest.raises(ValueError, match="elevation_deg"):
+        GeneratorConfig(elevation_deg=(70.0, 30.0))
+
+
+def test_a_manifest_from_before_a_new_field_still_resumes(micro_dataset):
+    """A dataset generated before ``elevation_deg`` existed was generated with its default."""
+    from sim.generate.runner import MANIFEST, check_manifest
+
+    root, _ = micro_dataset
+    path = root / MANIFEST
+    saved = path.read_text()
+    old = json.loads(saved)
+    del old["config"]["elevation_deg"]
+    try:
+        path.write_text(json.dumps(old))
+        check_manifest(root, MICRO)  # no error: the stored config means the default elevations
+        with pytest.raises(ManifestMismatchError):
+            check_manifest(root, GeneratorConfig(**{**MICRO.__dict__, "elevation_deg": (50.0, 80.0)}))
+    finally:
+        path.write_text(saved)

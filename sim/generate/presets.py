@@ -22,6 +22,7 @@ class GeneratorConfig:
             ``sim.capture.D435_IR_SIZE``).
         quality: renderer quality preset, ``"default"`` or ``"preview"``.
         radius_m: (min, max) camera distance from the scene centre along the trajectory.
+        elevation_deg: (lowest, highest) camera elevation above the table along the trajectory.
         chunk: viewpoints per work item (a worker keeps one scene loaded for a chunk).
         seed: master seed; every scene and viewpoint derives its own seed from it.
     """
@@ -34,6 +35,7 @@ class GeneratorConfig:
     ir_size: tuple[int, int] = D435_IR_SIZE
     quality: str = "default"
     radius_m: tuple[float, float] = (0.45, 0.75)
+    elevation_deg: tuple[float, float] = (30.0, 70.0)
     chunk: int = 8
     seed: int = 0
 
@@ -47,6 +49,9 @@ class GeneratorConfig:
             raise ValueError(f"GeneratorConfig.quality must be 'default' or 'preview', got {self.quality!r}")
         if not 0 < self.radius_m[0] <= self.radius_m[1]:
             raise ValueError(f"GeneratorConfig.radius_m must be 0 < min <= max, got {self.radius_m}")
+        if not 5.0 <= self.elevation_deg[0] <= self.elevation_deg[1] <= 90.0:
+            raise ValueError(f"GeneratorConfig.elevation_deg must be 5 <= lowest <= highest <= 90, "
+                             f"got {self.elevation_deg}")
 
     def capture_config(self, sensor: str) -> CaptureConfig:
         """How the generator's camera ``sensor`` (``"d435"`` or ``"l515"``) captures a viewpoint:
@@ -72,6 +77,11 @@ PRESETS = {
     "tiny": GeneratorConfig(scenes=2, perspectives=2, image_size=(320, 180), quality="preview", chunk=2),
     # A few CPU hours: enough to train DFNet to a useful level.
     "small": GeneratorConfig(scenes=40, perspectives=24),
+    # The grasp trials' camera (envs.backends.sim.SimBackendConfig.view: 75° elevation, 0.70 m)
+    # from every side, mostly cluttered: what DFNet sees when it completes depth for the planner,
+    # the table's edges and the floor beside them included, which the "small" views rarely show.
+    "trials": GeneratorConfig(scenes=24, perspectives=6, isolated_fraction=0.25, test_fraction=0.25,
+                              radius_m=(0.62, 0.78), elevation_deg=(62.0, 85.0)),
     # The paper's size: 130 scenes × 240 viewpoints, half isolated, half cluttered.
     "paper": GeneratorConfig(scenes=130, perspectives=240),
 }

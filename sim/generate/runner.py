@@ -35,13 +35,22 @@ class ManifestMismatchError(RuntimeError):
     """The output folder holds a dataset generated with other settings."""
 
 
+def _stored_config(values) -> GeneratorConfig | None:
+    """A manifest's configuration, fields added since it was written at their defaults (their
+    defaults are what it was generated with); None if it is not a configuration."""
+    try:
+        return GeneratorConfig.from_dict(values)
+    except (TypeError, ValueError):
+        return None
+
+
 def check_manifest(root: Path, config: GeneratorConfig) -> None:
     """Write the manifest on the first run; on a rerun, refuse a different configuration."""
     path = root / MANIFEST
     wanted = {"generator": "transcg-sim", "config": config.to_dict()}
     if path.exists():
         found = json.loads(path.read_text())
-        if found.get("config") != wanted["config"]:
+        if _stored_config(found.get("config")) != config:
             raise ManifestMismatchError(
                 f"{root} was generated with {found.get('config')}, not {wanted['config']}; "
                 "use another --out or the same arguments to resume")

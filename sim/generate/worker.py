@@ -55,7 +55,8 @@ def build_scene(root: Path, plan: ScenePlan, config: GeneratorConfig) -> dict:
         return {}
     t0 = time.perf_counter()
     scene = make_scene(plan.seed, scene_type=plan.scene_type, split=plan.split)
-    poses = viewpoint_trajectory(config.perspectives, radius_m=config.radius_m, rings=min(4, config.perspectives),
+    poses = viewpoint_trajectory(config.perspectives, radius_m=config.radius_m, elevation_deg=config.elevation_deg,
+                                 rings=min(4, config.perspectives),
                                  seed=derive_seed(plan.seed, 2) % (1 << 31))
     atomic_save_npy(trajectory_path(root, plan.scene_id), np.stack(poses))
     scene.to_json(scene_json_path(root, plan.scene_id))  # last: the scene is done once this exists
