@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Package a training run's best DFNet weights as the project's default, with a model card.
+"""Package a training run's DFNet weights (its best by default) as the project's default, with a model card.
 
     python scripts/ship_dfnet.py --run runs/dfnet-s48 --eval runs/table2.json \\
         --command "scripts/train_dfnet.py ..." [--out transcg/weights/dfnet.safetensors]
@@ -33,10 +33,12 @@ def main(argv=None) -> None:
     p.add_argument("--command", action="append", default=[], help="a command of the recipe (repeatable)")
     p.add_argument("--cpu", default="", help="the CPU the run used, in words")
     p.add_argument("--note", action="append", default=[], help="a fact about the run for the card (repeatable)")
+    p.add_argument("--weights", type=Path, default=None,
+                   help="the run's weights file to ship (default: RUN/best.safetensors, the best validation RMSE)")
     p.add_argument("--out", type=Path, default=default_weights_path())
     args = p.parse_args(argv)
-    best = args.run / "best.safetensors"
-    run_meta = json.loads(weights_config_path(best).read_text())["metadata"]
+    chosen = args.weights or args.run / "best.safetensors"
+    run_meta = json.loads(weights_config_path(chosen).read_text())["metadata"]
     config = run_meta["train_config"]
     rows = read_log(args.run)
     evaluation = json.loads(args.eval.read_text().strip().splitlines()[-1])
@@ -45,6 +47,7 @@ def main(argv=None) -> None:
         "weights": args.out.name,
         "network": "DFNet (TransCG), 1,251,197 parameters, input convention 'metres'",
         "data": _data(data_root),
+        "extra_data": [_data(Path(r)) for r in config.get("extra_data_roots", ())],
         "training": {
             "commands": args.command,
             "config": config,
@@ -59,7 +62,7 @@ def main(argv=None) -> None:
         "test": {"command": "scripts/eval_dfnet.py --data-root " + str(data_root), "split": evaluation["split"],
                  "precision": evaluation["precision"], "results": evaluation["results"]},
     }
-    model = load_dfnet(best)
+    model = load_dfnet(chosen)
     save_weights(model, args.out, metadata={"card": _finite(card), "input_convention": InputConvention().to_dict()})
     print(json.dumps({"out": str(args.out), "bytes": args.out.stat().st_size, "epoch": run_meta["epoch"]}))
 
