@@ -139,12 +139,14 @@ def test_index_only_makes_the_finished_scenes_readable(micro_dataset, tmp_path):
 #: giving these bytes. The D435's raw depth and failure labels (``depth1.png``, ``depth1-fail.png``)
 #: are pinned apart (:data:`PINNED_D435_DIGEST`): the D435 model is the part being tuned (issue 17).
 #: A deliberate change of the output re-records with
-#: ``python -m pytest tests/test_generate.py -k pinned -s``, which prints the new digests.
+#: ``python -m pytest tests/test_generate.py -k pinned -s``, which prints the new digests. "layout"
+#: was re-recorded when ``generation.json`` gained ``elevation_deg`` (its default keeps the
+#: trajectories' bytes; the other groups did not change).
 PINNED_DIGESTS = {
     "rgb": "e248bd8e1b1dc3d54b0cb2da95e14554e40179b9ff9dbe7d2ea587a61d5d4f5f",
     "ground_truth": "a4cf18b44d5ed6ade0f8d636b2659e17b15d84c1b3330193115cc4d2c0388cb2",
     "l515_raw": "84f824cab4dd288fb70cde8e13d3b91cf56b972a79ee001dc5a28b4ff4a65362",
-    "layout": "ac6803e4216a68a06150b0a72c1f52024234f3c02c8d8297ee5151edd5aaa598",
+    "layout": "a3c3aad1a42f4c8ecb0b617f64e87c0389f8445d0159625d993712cc2dd5dbf0",
 }
 #: The D435 group, recorded on the same commit (its sensor model as of issue 17's exposure fix, 8904e00).
 PINNED_D435_DIGEST = "270d34a8cf8d76f3763a55c022cbc6077c3d368e1af798f678b99a7a92ba3f0b"
