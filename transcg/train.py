@@ -53,7 +53,7 @@ class TrainConfig:
 
     data_root: str
     out_dir: str
-    #: More datasets of the same layout and intrinsics (e.g. ``generate_dataset.py --seed 1``):
+    #: More datasets in the same layout, each with its own intrinsics (``generate_dataset.py --seed 1``):
     #: their train scenes join the training set and their validation scenes the validation set.
     #: ``data_root``'s test split stays the held-out one; their decoded caches go to
     #: ``cache_dir/<folder name>``.
