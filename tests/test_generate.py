@@ -226,5 +226,8 @@ def test_a_manifest_from_before_a_new_field_still_resumes(micro_dataset):
         check_manifest(root, MICRO)  # no error: the stored config means the default elevations
         with pytest.raises(ManifestMismatchError):
             check_manifest(root, GeneratorConfig(**{**MICRO.__dict__, "elevation_deg": (50.0, 80.0)}))
+        path.write_text(json.dumps({"generator": "transcg-sim"}))  # no configuration at all
+        with pytest.raises(ManifestMismatchError):
+            check_manifest(root, MICRO)
     finally:
         path.write_text(saved)

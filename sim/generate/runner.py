@@ -38,6 +38,8 @@ class ManifestMismatchError(RuntimeError):
 def _stored_config(values) -> GeneratorConfig | None:
     """A manifest's configuration, fields added since it was written at their defaults (their
     defaults are what it was generated with); None if it is not a configuration."""
+    if not isinstance(values, dict):
+        return None
     try:
         return GeneratorConfig.from_dict(values)
     except (TypeError, ValueError):
