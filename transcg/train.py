@@ -174,7 +174,7 @@ def _datasets(config: TrainConfig):
         raise ValueError(f"{', '.join(roots)}: the train split has no samples")
     evaluation = None
     if config.eval_split and config.eval_every:
-        # the test split is data_root's alone: the extra datasets' test scenes may share its objects' draws
+        # the test split is data_root's alone, so that a run's test figures stay the benchmark dataset's
         eval_roots = roots if config.eval_split == "val" else roots[:1]
         evaluation = DatasetUnion([TransCGDataset(root, split=config.eval_split, augment=False, cache_dir=cache,
                                                   **common) for root, cache in zip(eval_roots, caches)])
