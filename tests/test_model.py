@@ -227,7 +227,24 @@ def test_l1_depth_loss_takes_the_median_where_mse_takes_the_mean():
             for name, fn in (("l1", l1), ("mse", mse))}
     assert best["l1"] == pytest.approx(0.0, abs=0.011) and best["mse"] == pytest.approx(0.1, abs=0.011)
     with pytest.raises(ValueError, match="depth_norm"):
-        LossConfig(depth_norm="huber")
+        LossConfig(depth_norm="l3")
+
+
+def test_huber_depth_loss_is_the_mse_below_delta_and_linear_beyond():
+    """δ = 5 cm: a 2 cm error costs 0.02² m² as under MSE; a 1 m error (a floor pixel placed on the
+    table) costs 2·0.05·1 − 0.05² = 0.0975 m², not 1 m², so its gradient is bounded by 2δ."""
+    batch = _batch()
+    huber = DFNetLoss(LossConfig(beta=0.0, depth_norm="huber", huber_delta=0.05))
+    truth = batch["depth_gt"]
+    assert huber(truth + 0.02, batch)[1]["loss_depth"] == pytest.approx(0.0004, rel=1e-4)
+    assert huber(truth - 1.0, batch)[1]["loss_depth"] == pytest.approx(0.0975, rel=1e-4)
+    pred = (truth + 1.0).requires_grad_()
+    huber(pred, batch)[0].backward()
+    mse_pred = (truth + 1.0).requires_grad_()
+    DFNetLoss(LossConfig(beta=0.0))(mse_pred, batch)[0].backward()
+    assert pred.grad.abs().max().item() == pytest.approx(0.05 * mse_pred.grad.abs().max().item(), rel=1e-3)
+    with pytest.raises(ValueError, match="huber_delta"):
+        LossConfig(depth_norm="huber", huber_delta=0.0)
 
 
 def test_mask_weight_weights_the_transparent_pixels():

@@ -1,6 +1,7 @@
 """The DFNet training loss (docs/architecture.md#loss): L = L_d + β·L_s, β = 0.001.
 
-L_d is the mean squared depth error (``LossConfig.depth_norm="l1"``: the mean absolute error) over ``loss_mask`` (valid ground truth inside the depth range,
+L_d is the mean squared depth error (``LossConfig.depth_norm``: "l1" the mean absolute error,
+"huber" squared below ``huber_delta`` and linear beyond) over ``loss_mask`` (valid ground truth inside the depth range,
 restricted to the transparent mask in cluttered scenes; the dataset builds that mask). L_s is the
 mean of (1 − cos) between the surface normals of the prediction and of the ground truth, both from
 back-projected points with the working-resolution intrinsics, over the same mask where the ground
@@ -28,16 +29,26 @@ def _masked_image_mean(values: torch.Tensor, mask: torch.Tensor, weight: torch.T
     return (per_image * nonempty).sum() / nonempty.sum().clamp_min(1.0)
 
 
-#: The depth term's norms: "mse" (the paper's, m²) or "l1" (mean absolute error, m).
-DEPTH_NORMS = ("mse", "l1")
+#: The depth term's norms: "mse" (the paper's, m²), "l1" (mean absolute error, m) or "huber"
+#: (m², the squared error up to ``huber_delta`` and linear beyond).
+DEPTH_NORMS = ("mse", "l1", "huber")
 
 
 def depth_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, norm: str = "mse",
-               weight: torch.Tensor | None = None) -> torch.Tensor:
-    """L_d: masked MSE (m²), or with ``norm="l1"`` the masked mean absolute error (m).
+               weight: torch.Tensor | None = None, huber_delta: float = 0.05) -> torch.Tensor:
+    """L_d: masked MSE (m²); ``norm="l1"``: the masked mean absolute error (m); ``norm="huber"``:
+    e² where |e| ≤ ``huber_delta`` (m), 2·δ·|e| − δ² beyond (twice torch's Huber, so it equals the
+    MSE on small errors and the same learning rate suits both).
     pred, gt (B, H, W) metres; mask (B, H, W) bool; weight (B, H, W) per-pixel weights or None."""
     diff = pred - gt
-    return _masked_image_mean(diff ** 2 if norm == "mse" else diff.abs(), mask, weight)
+    if norm == "mse":
+        per_pixel = diff ** 2
+    elif norm == "huber":
+        per_pixel = 2.0 * torch.nn.functional.huber_loss(diff, torch.zeros_like(diff), reduction="none",
+                                                         delta=huber_delta)
+    else:
+        per_pixel = diff.abs()
+    return _masked_image_mean(per_pixel, mask, weight)
 
 
 def normal_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, fx, fy, cx, cy) -> torch.Tensor:
@@ -65,11 +76,18 @@ class LossConfig:
     ``loss_region="all"``): there the glass is 5–25 % of the pixels, so at 1 (the paper's plain
     mean) the network learns mostly to keep what the sensor had right; above 1 the glass's share
     of the loss grows while every other pixel still pins the output to the truth.
+
+    "huber" bounds what one pixel's gradient can be. With ``loss_region="all"`` on simulated
+    scenes, the 1 % of off-glass pixels that no network can place (depth edges, the floor seen
+    past the table through the stereo shadow) held 94 % of the off-glass squared error and left
+    the glass 13 % of the MSE; with δ = 5 cm the glass holds 35 % (docs/dfnet.md#robust-depth-loss).
     """
 
     beta: float = 0.001
     depth_norm: str = "mse"
     mask_weight: float = 1.0
+    #: Where "huber" turns from squared to linear, metres.
+    huber_delta: float = 0.05
 
     def __post_init__(self):
         if not self.beta >= 0:
@@ -78,6 +96,8 @@ class LossConfig:
             raise ValueError(f"LossConfig.depth_norm must be one of {DEPTH_NORMS}, got {self.depth_norm!r}")
         if not self.mask_weight > 0:
             raise ValueError(f"LossConfig.mask_weight must be > 0, got {self.mask_weight}")
+        if not self.huber_delta > 0:
+            raise ValueError(f"LossConfig.huber_delta must be > 0 m, got {self.huber_delta}")
 
 
 class DFNetLoss(torch.nn.Module):
@@ -98,7 +118,7 @@ class DFNetLoss(torch.nn.Module):
         weight = None
         if self.config.mask_weight != 1.0:
             weight = 1.0 + (self.config.mask_weight - 1.0) * batch["depth_gt_mask"].to(pred.dtype)
-        l_d = depth_loss(pred, gt, mask, self.config.depth_norm, weight)
+        l_d = depth_loss(pred, gt, mask, self.config.depth_norm, weight, self.config.huber_delta)
         if self.config.beta > 0:
             l_s = normal_loss(pred, gt, mask, batch["fx"], batch["fy"], batch["cx"], batch["cy"])
         else:

@@ -65,8 +65,10 @@ class TrainConfig:
     milestones: tuple[int, ...] = (5, 15, 25, 35)
     gamma: float = 0.2
     beta: float = 0.001
-    #: The depth term's norm (``transcg.loss.DEPTH_NORMS``): "mse" as the paper, or "l1".
+    #: The depth term's norm (``transcg.loss.DEPTH_NORMS``): "mse" as the paper, "l1" or "huber".
     depth_norm: str = "mse"
+    #: Where "huber" turns linear, metres (``transcg.loss.LossConfig.huber_delta``).
+    huber_delta: float = 0.05
     #: The transparent mask's weight in the depth term against the other loss pixels' 1
     #: (``transcg.loss.LossConfig.mask_weight``; the paper's plain mean is 1).
     mask_weight: float = 1.0
@@ -127,7 +129,8 @@ class TrainConfig:
 
     def loss_config(self) -> LossConfig:
         """The loss settings of this run."""
-        return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight)
+        return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight,
+                          huber_delta=self.huber_delta)
 
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
