@@ -9,7 +9,8 @@ import torch
 from conftest import requires_bf16
 from transcg.fast_inference import build_inference_model, fold_batchnorm
 from transcg.loss import DFNetLoss, LossConfig, depth_loss
-from transcg.model import DFNet, count_parameters, fill_missing_depth, load_dfnet, save_weights
+from transcg.io import WeightsFileError
+from transcg.model import DFNet, count_parameters, fill_missing_depth, load_dfnet, save_weights, weights_config_path
 from transcg.normals import normal_valid_mask, normals_from_depth, normals_from_depth_np
 
 
@@ -125,6 +126,47 @@ def test_weights_round_trip(tmp_path):
     assert (tmp_path / "w.json").is_file()
     with pytest.raises(FileNotFoundError):
         load_dfnet(tmp_path / "missing.safetensors")
+
+
+def _residual_model():
+    torch.manual_seed(0)
+    model = DFNet(hidden=16, num_layers=2, growth=4, residual=True).eval()
+    with torch.no_grad():
+        model.head[-1].weight.normal_(0, 0.01)  # a trained correction, not the zero start
+    return model
+
+
+def test_weights_carry_their_config_without_the_json(tmp_path):
+    """A residual network's weights fit a direct one's shapes: read without their JSON as a direct
+    network they would return the correction (centimetres) for the depth (~0.7 m)."""
+    model = _residual_model()
+    path = tmp_path / "w.safetensors"
+    save_weights(model, path)
+    weights_config_path(path).unlink()
+    loaded = load_dfnet(path)
+    assert loaded.config == model.config
+    rgb, depth = _inputs(1, 32, 32)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(rgb, depth), model(rgb, depth))
+
+
+def test_a_json_of_other_weights_is_refused(tmp_path):
+    save_weights(_residual_model(), tmp_path / "res.safetensors")
+    save_weights(DFNet(hidden=16, num_layers=2, growth=4), tmp_path / "direct.safetensors")
+    (tmp_path / "direct.json").replace(tmp_path / "res.json")
+    with pytest.raises(WeightsFileError, match="other weights"):
+        load_dfnet(tmp_path / "res.safetensors")
+
+
+def test_weights_without_a_header_config_read_their_json(tmp_path):
+    """Files saved before the header held the config (the runs of earlier sessions) still load."""
+    from safetensors.torch import save_file
+
+    model = _residual_model()
+    path = tmp_path / "old.safetensors"
+    save_weights(model, path)
+    save_file(model.state_dict(), str(path), metadata={"format": "pt", "model": "DFNet"})
+    assert load_dfnet(path).config == model.config
 
 
 def _model_with_stats(rgb, depth):

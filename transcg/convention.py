@@ -25,7 +25,6 @@ as the official ``test.py`` does.
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,18 +83,12 @@ class InputConvention:
 
 
 def read_convention(weights_path) -> InputConvention:
-    """The input convention recorded in the config JSON beside ``weights_path`` (ours if none)."""
-    from transcg.model import weights_config_path
+    """The input convention the weights were saved with (:func:`transcg.model.weights_config`:
+    the file's header, else the JSON beside it); ours if neither records one."""
+    from transcg.model import weights_config
 
-    cfg_path = weights_config_path(weights_path)
-    if not cfg_path.is_file():
-        return InputConvention()
-    try:
-        config = json.loads(cfg_path.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{cfg_path}: not valid JSON ({err})") from err
-    values = (config.get("metadata") or {}).get("input_convention")
-    return InputConvention() if values is None else InputConvention.from_dict(values, str(cfg_path))
+    values = (weights_config(weights_path).get("metadata") or {}).get("input_convention")
+    return InputConvention() if values is None else InputConvention.from_dict(values, str(weights_path))
 
 
 def fill_nearest(depth: np.ndarray) -> np.ndarray:

@@ -114,16 +114,29 @@ def read_safetensors(path) -> tuple[dict, dict]:
     that is not a complete safetensors file (text, a truncated download, a pickled ``.pth``, which
     is never unpickled here).
     """
-    from safetensors import SafetensorError, safe_open
+    from safetensors import SafetensorError
     from safetensors.torch import load_file
+
+    metadata = read_safetensors_header(path)
+    try:
+        return load_file(str(path), device="cpu"), metadata
+    except SafetensorError as err:
+        raise WeightsFileError(f"{path} is not a valid safetensors weights file: {err}") from None
+
+
+def read_safetensors_header(path) -> dict:
+    """The string metadata of a ``.safetensors`` file's header, without reading its tensors.
+
+    Raises as :func:`read_safetensors`.
+    """
+    from safetensors import SafetensorError, safe_open
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "weights file not found", str(path))
     try:
         with safe_open(str(path), framework="pt") as f:
-            metadata = dict(f.metadata() or {})
-        return load_file(str(path), device="cpu"), metadata
+            return dict(f.metadata() or {})
     except SafetensorError as err:
         hint = " (a PyTorch pickle: convert it first)" if _looks_pickled(path) else ""
         raise WeightsFileError(f"{path} is not a valid safetensors weights file{hint}: {err}") from None

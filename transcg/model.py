@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from transcg.io import WeightsFileError, atomic_path, atomic_write_text, read_safetensors
+from transcg.io import WeightsFileError, atomic_path, atomic_write_text, read_safetensors, read_safetensors_header
 
 #: The spatial stride of the deepest feature map; the network's input sides must divide by it.
 DFNET_STRIDE = 16
@@ -233,39 +233,77 @@ def weights_config_path(weights_path) -> Path:
 def save_weights(model: DFNet, path, metadata: dict | None = None) -> None:
     """Write ``model``'s state dict as safetensors at ``path`` and its config JSON beside it.
 
-    Both files are written atomically (temp file in the same folder, then ``os.replace``).
-    ``metadata`` (JSON-serialisable) is stored in the JSON under ``"metadata"``.
+    The config (``{"model", "model_config", "metadata"}``; ``metadata`` JSON-serialisable) also goes
+    into the safetensors header under ``"config"``, so that the file alone says how to build its
+    network: a residual network's weights fit a direct one's shapes, and read as one they would
+    return the correction instead of the depth. Both files are written atomically (temp file in
+    the same folder, then ``os.replace``).
     """
     from safetensors.torch import save_file
 
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    with atomic_path(path) as tmp:
-        save_file(state, str(tmp), metadata={"format": "pt", "model": "DFNet"})
     config = {"model": "DFNet", "model_config": model.config, "metadata": metadata or {}}
-    atomic_write_text(weights_config_path(path), json.dumps(config, indent=2, sort_keys=True))
+    text = json.dumps(config, indent=2, sort_keys=True)
+    with atomic_path(path) as tmp:
+        save_file(state, str(tmp), metadata={"format": "pt", "model": "DFNet", HEADER_CONFIG_KEY: text})
+    atomic_write_text(weights_config_path(path), text)
+
+
+#: The safetensors header key holding the weights' config JSON (:func:`save_weights`).
+HEADER_CONFIG_KEY = "config"
+
+
+def _parse_config(text: str, where: str) -> dict:
+    try:
+        config = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise WeightsFileError(f"{where} is not valid JSON: {err}") from None
+    if not isinstance(config, dict) or not isinstance(config.get("model_config", {}), dict):
+        raise WeightsFileError(f"{where} is not a JSON object with a model_config object")
+    return config
+
+
+def weights_config(path, header: dict | None = None) -> dict:
+    """The config of a weights file: ``{"model_config": {...}, "metadata": {...}, ...}``.
+
+    From the safetensors header (``header``: its metadata if already read) and the JSON beside the
+    file. The header's is bound to the tensors; the JSON may add metadata (a model card), but the
+    two must agree on ``model_config`` and ``metadata.input_convention``. Files with neither
+    (written before the header held the config, without their JSON) give ``{}``: the default
+    network in our convention. Raises WeightsFileError when either cannot be read or they disagree.
+    """
+    path = Path(path)
+    if header is None:
+        header = read_safetensors_header(path)
+    cfg_path = weights_config_path(path)
+    side = _parse_config(cfg_path.read_text(), f"{cfg_path} (the config of {path.name})") if cfg_path.is_file() else None
+    own = _parse_config(header[HEADER_CONFIG_KEY], f"{path}'s header config") if HEADER_CONFIG_KEY in header else None
+    if own is None or side is None:
+        return own or side or {}
+    for key, get in (("model_config", lambda c: c.get("model_config", {})),
+                     ("metadata.input_convention", lambda c: (c.get("metadata") or {}).get("input_convention"))):
+        if get(own) != get(side):
+            raise WeightsFileError(f"{cfg_path} says {key} = {get(side)} but {path.name} was saved with "
+                                   f"{get(own)}: the JSON belongs to other weights")
+    return {**own, "metadata": {**(own.get("metadata") or {}), **(side.get("metadata") or {})}}
 
 
 def load_dfnet(path, device: str = "cpu") -> DFNet:
     """Build a DFNet from a safetensors file written by :func:`save_weights` (eval mode).
 
-    The model config comes from the JSON beside the weights when it exists, else the defaults.
-    Raises FileNotFoundError for a missing file and WeightsFileError (a ValueError) naming the path
-    for a file that is not safetensors, a config JSON that cannot be read, or weights that do not
-    fit the config (another width without its JSON, another network).
+    The model config comes from :func:`weights_config` (the file's header, else the JSON beside it,
+    else the defaults). Raises FileNotFoundError for a missing file and WeightsFileError (a
+    ValueError) naming the path for a file that is not safetensors, a config that cannot be read or
+    disagrees with the other, or weights that do not fit the config (another network).
     """
     path = Path(path)
-    state, _ = read_safetensors(path)
+    state, header = read_safetensors(path)
     cfg_path = weights_config_path(path)
-    model_config = {}
-    if cfg_path.is_file():
-        try:
-            model_config = json.loads(cfg_path.read_text()).get("model_config", {})
-        except (json.JSONDecodeError, AttributeError) as err:
-            raise WeightsFileError(f"{cfg_path} (the config of {path.name}) is not a JSON object: {err}") from None
+    model_config = weights_config(path, header).get("model_config", {})
     try:
         model = DFNet(**model_config)
     except TypeError as err:
-        raise WeightsFileError(f"{cfg_path}: model_config does not describe a DFNet: {err}") from None
+        raise WeightsFileError(f"{path}: model_config does not describe a DFNet: {err}") from None
     own = model.state_dict()
     wrong = [f"{k}: file {tuple(v.shape)}, DFNet{model_config or ''} {tuple(own[k].shape)}"
              for k, v in state.items() if k in own and tuple(v.shape) != tuple(own[k].shape)]
