@@ -20,7 +20,7 @@ from pathlib import Path
 from transcg.convention import InputConvention
 from transcg.layout import read_metadata
 from transcg.infer import default_weights_path
-from transcg.model import load_dfnet, save_weights, weights_config_path
+from transcg.model import load_dfnet, save_weights, weights_config
 from transcg.train import read_log
 from transcg.cli import cli_errors
 
@@ -38,7 +38,10 @@ def main(argv=None) -> None:
     p.add_argument("--out", type=Path, default=default_weights_path())
     args = p.parse_args(argv)
     chosen = args.weights or args.run / "best.safetensors"
-    run_meta = json.loads(weights_config_path(chosen).read_text())["metadata"]
+    run_meta = weights_config(chosen).get("metadata", {})
+    if "train_config" not in run_meta:
+        raise ValueError(f"{chosen} does not record its training run (a checkpoint's model.safetensors?): "
+                         "ship a run's best.safetensors or last.safetensors")
     config = run_meta["train_config"]
     rows = read_log(args.run)
     evaluation = json.loads(args.eval.read_text().strip().splitlines()[-1])

@@ -372,7 +372,19 @@ SCRIPT_ROWS = {
     "ship_dfnet: missing eval file": (
         "ship_dfnet", lambda t: ["--run", str(t), "--eval", str(t / "eval.json"), "--out", str(t / "w.safetensors")],
         "eval.json|best"),
+    "ship_dfnet: weights that do not record their run": (
+        "ship_dfnet", lambda t: ["--run", str(t), "--weights", str(_bare_weights(t)), "--eval", str(t / "eval.json"),
+                                 "--out", str(t / "w.safetensors")], "does not record its training run"),
 }
+
+
+def _bare_weights(tmp_path):
+    """Weights saved without a training run's metadata, as a checkpoint's model.safetensors is."""
+    from transcg.model import DFNet, save_weights
+
+    path = tmp_path / "model.safetensors"
+    save_weights(DFNet(hidden=8, num_layers=1, growth=4), path, metadata={"epoch": 3})
+    return path
 
 
 @pytest.mark.parametrize("row", list(SCRIPT_ROWS))
