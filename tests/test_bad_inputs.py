@@ -107,9 +107,11 @@ def _weights_pickle(tmp_path):
 
 
 def _weights_other_width(tmp_path):
+    """Weights from before the header held the config, their JSON (hidden=32) lost."""
+    from safetensors.torch import save_file
+
     p = tmp_path / "dfnet.safetensors"
-    save_weights(DFNet(hidden=32), p)
-    p.with_suffix(".json").unlink()  # the config that says hidden=32 is lost
+    save_file(DFNet(hidden=32).state_dict(), str(p), metadata={"format": "pt", "model": "DFNet"})
     return p
 
 
@@ -125,7 +127,7 @@ WEIGHTS_ROWS = {
     "truncated download": (_weights_truncated, "dfnet.safetensors is not a valid safetensors"),
     "pickled .pth": (_weights_pickle, "dfnet.pth .*PyTorch pickle"),
     "other width, no config JSON": (_weights_other_width, "dfnet.safetensors holds DFNet weights of another size"),
-    "corrupt config JSON": (_weights_bad_json, r"dfnet.json .*not a JSON object"),
+    "corrupt config JSON": (_weights_bad_json, r"dfnet.json .*not valid JSON"),
 }
 
 
