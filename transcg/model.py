@@ -230,6 +230,10 @@ def weights_config_path(weights_path) -> Path:
     return Path(weights_path).with_suffix(".json")
 
 
+#: The safetensors header key holding the weights' config JSON (:func:`save_weights`).
+HEADER_CONFIG_KEY = "config"
+
+
 def save_weights(model: DFNet, path, metadata: dict | None = None) -> None:
     """Write ``model``'s state dict as safetensors at ``path`` and its config JSON beside it.
 
@@ -247,10 +251,6 @@ def save_weights(model: DFNet, path, metadata: dict | None = None) -> None:
     with atomic_path(path) as tmp:
         save_file(state, str(tmp), metadata={"format": "pt", "model": "DFNet", HEADER_CONFIG_KEY: text})
     atomic_write_text(weights_config_path(path), text)
-
-
-#: The safetensors header key holding the weights' config JSON (:func:`save_weights`).
-HEADER_CONFIG_KEY = "config"
 
 
 def _parse_config(text: str, where: str) -> dict:
