@@ -382,8 +382,6 @@ SCRIPT_ROWS = {
 
 def _bare_weights(tmp_path):
     """Weights saved without a training run's metadata, as a checkpoint's model.safetensors is."""
-    from transcg.model import DFNet, save_weights
-
     path = tmp_path / "model.safetensors"
     save_weights(DFNet(hidden=8, num_layers=1, growth=4), path, metadata={"epoch": 3})
     return path

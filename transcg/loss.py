@@ -40,14 +40,11 @@ def depth_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, norm: s
     e² where |e| ≤ ``huber_delta`` (m), 2·δ·|e| − δ² beyond (twice torch's Huber, so it equals the
     MSE on small errors and the same learning rate suits both).
     pred, gt (B, H, W) metres; mask (B, H, W) bool; weight (B, H, W) per-pixel weights or None."""
-    diff = pred - gt
-    if norm == "mse":
-        per_pixel = diff ** 2
-    elif norm == "huber":
-        per_pixel = 2.0 * torch.nn.functional.huber_loss(diff, torch.zeros_like(diff), reduction="none",
-                                                         delta=huber_delta)
+    if norm == "huber":
+        per_pixel = 2.0 * torch.nn.functional.huber_loss(pred, gt, reduction="none", delta=huber_delta)
     else:
-        per_pixel = diff.abs()
+        diff = pred - gt
+        per_pixel = diff ** 2 if norm == "mse" else diff.abs()
     return _masked_image_mean(per_pixel, mask, weight)
 
 
