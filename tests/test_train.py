@@ -80,12 +80,14 @@ def test_tiny_run_writes_logs_weights_and_checkpoints(tiny_root, tmp_path):
 
 def test_best_weights_are_an_evaluated_epochs(tiny_root, tmp_path):
     """Evaluated every 2nd epoch, 3 epochs: best.safetensors is epoch 1's (the only one scored), not
-    overwritten by the unscored epoch 2; without any evaluation it is the last epoch's."""
+    overwritten by the unscored epoch 2; while no epoch has been scored it is the last epoch's."""
     train(_config(tiny_root, tmp_path / "run", epochs=3, eval_every=2))
     meta = json.loads((tmp_path / "run" / "best.json").read_text())["metadata"]
     assert meta["epoch"] == 1 and "eval_rmse" in meta["metrics"]
     train(_config(tiny_root, tmp_path / "blind", epochs=2, eval_every=0))
     assert json.loads((tmp_path / "blind" / "best.json").read_text())["metadata"]["epoch"] == 1
+    train(_config(tiny_root, tmp_path / "late", epochs=2, eval_every=5))  # no epoch reaches a score
+    assert json.loads((tmp_path / "late" / "best.json").read_text())["metadata"]["epoch"] == 1
 
 
 def test_init_weights_continues_from_a_finished_run(tiny_root, tmp_path):

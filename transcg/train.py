@@ -395,7 +395,7 @@ def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn,
     if rank == 0:
         meta = {"epoch": epoch, "train_config": config.to_dict(), "metrics": row}
         save_weights(model, Path(config.out_dir) / "last.safetensors", metadata=meta)
-        if improved or eval_set is None:  # with no evaluation at all, the best is the last
+        if improved or math.isinf(best):  # until an epoch is scored, the best is the last
             save_weights(model, Path(config.out_dir) / "best.safetensors", metadata=meta)
         save_checkpoint(config.out_dir, epoch, model, optimizer, scheduler,
                         extra={"best_rmse": best, "config": json.dumps(config.to_dict())})
