@@ -7,6 +7,7 @@ physics up to the grasps the pipelines choose). ``scripts/grasp_trials.py`` is i
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -16,6 +17,8 @@ import numpy as np
 
 from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from envs.attempt_strips import save_attempt_strip
+from envs.rerun_log import Recording
+from envs.rerun_trials import TrialRecorder
 from grasping.pipeline import DEPTH_SOURCES, DETECTORS, GraspPipeline, PipelineConfig
 from grasping.grasp_group import Grasp
 from grasping.trials import ExperimentRecord, TrialConfig, run_experiment
@@ -57,6 +60,7 @@ class TrialsOptions:
     dfnet_weights: str | None = None
     detector_weights: str | None = None
     strip_dir: str | None = None
+    rerun: str | None = None  # a .rrd file: every attempt in one Rerun recording (envs/rerun_trials.py)
     max_failures: int = 3
     drop_xyz: tuple | None = None
     home_joints: tuple | None = None
@@ -120,23 +124,31 @@ def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,
     Raises:
         grasping.pipeline.MissingWeightsError: before any motion, when dfnet/learned weights are missing.
     """
-    # built once per depth source (weights loaded once), before the backend moves anything: a
-    # missing weights file fails here
-    pipelines = {d: GraspPipeline(PipelineConfig(depth=d, detector=opts.detector, dfnet_weights=opts.dfnet_weights,
-                                                 detector_weights=opts.detector_weights)) for d in opts.depths}
-    if backend is not None:
-        return {d: _run_one(opts, backend, p, progress, prompt) for d, p in pipelines.items()}
-    with make_trials_backend(opts) as own:  # the real backend stops the arm if anything raises
-        return {d: _run_one(opts, own, p, progress, prompt) for d, p in pipelines.items()}
+    # opened first: without the viz extra, --rerun fails before anything is loaded
+    with _recording(opts) as rec:
+        # built once per depth source (weights loaded once), before the backend moves anything: a
+        # missing weights file fails here
+        pipelines = {d: GraspPipeline(PipelineConfig(depth=d, detector=opts.detector, dfnet_weights=opts.dfnet_weights,
+                                                     detector_weights=opts.detector_weights)) for d in opts.depths}
+        if backend is not None:
+            return {d: _run_one(opts, backend, p, progress, prompt, rec) for d, p in pipelines.items()}
+        with make_trials_backend(opts) as own:  # the real backend stops the arm if anything raises
+            return {d: _run_one(opts, own, p, progress, prompt, rec) for d, p in pipelines.items()}
 
 
-def _run_one(opts, backend, pipeline: GraspPipeline, progress: bool, prompt) -> list[ExperimentRecord]:
+def _recording(opts: TrialsOptions):
+    """The run's Rerun recording (``opts.rerun``), or a no-op context without one."""
+    return contextlib.nullcontext() if opts.rerun is None else Recording(opts.rerun)
+
+
+def _run_one(opts, backend, pipeline: GraspPipeline, progress: bool, prompt, rec=None) -> list[ExperimentRecord]:
     from tqdm import tqdm
 
     label = f"{pipeline.config.depth}/{pipeline.config.detector}"
     bar = tqdm(desc=f"trials {label}", unit="attempt", disable=not progress, file=sys.stderr)
     pipeline.reachable = getattr(backend, "reachable", None)
-    on_attempt = _attempt_hook(bar, opts, label, pipeline)
+    recorder = None if rec is None else TrialRecorder(rec, pipeline.config.depth, backend, pipeline)
+    on_attempt = _attempt_hook(bar, opts, label, pipeline, recorder)
     records = []
     try:
         for index, seed in enumerate(opts.experiment_seeds()):
@@ -144,11 +156,16 @@ def _run_one(opts, backend, pipeline: GraspPipeline, progress: bool, prompt) -> 
                 prompt(f"experiment {index + 1}/{opts.experiments}: place the objects, then press Enter")
             backend.reset(seed)
             pipeline.reseed(seed)
+            if recorder is not None:
+                recorder.start_experiment(index, seed)
             records.append(run_experiment(backend, pipeline, index, seed, TrialConfig(opts.max_failures),
-                                          on_attempt, extra=_describe(backend)))
+                                          on_attempt, extra=_describe(backend),
+                                          on_plan=None if recorder is None else recorder.on_plan))
             bar.set_postfix(experiments=len(records))
     finally:
         bar.close()
+        if recorder is not None:
+            recorder.detach()
     return records
 
 
@@ -156,10 +173,12 @@ def _describe(backend) -> dict:
     return backend.describe() if hasattr(backend, "describe") else {}
 
 
-def _attempt_hook(bar, opts: TrialsOptions, label: str, pipeline: GraspPipeline):
+def _attempt_hook(bar, opts: TrialsOptions, label: str, pipeline: GraspPipeline, recorder=None):
     def hook(record, frame) -> None:
         bar.update(1)
         bar.set_postfix(kind=record.kind)
+        if recorder is not None:
+            recorder.on_attempt(record, frame)
         if opts.strip_dir is not None:
             name = f"{label.replace('/', '-')}_exp{record.experiment + 1:02d}_att{record.attempt:02d}_{record.kind}.png"
             save_attempt_strip(Path(opts.strip_dir) / name, frame, pipeline.last.get("depth_m"),

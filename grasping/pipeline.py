@@ -350,4 +350,5 @@ class GraspPipeline:
     def __call__(self, frame: Frame) -> Grasp | None:
         grasps = self.grasps(frame)
         self.last["num_grasps"] = len(grasps)
+        self.last["grasps"] = grasps  # the ranked candidates (camera frame), for visual logs
         return select_grasp(grasps, frame.T_world_cam, self.config, self.reachable, self.last.get("cloud"))

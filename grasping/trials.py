@@ -226,7 +226,8 @@ def total(experiments: Iterable[ExperimentRecord]) -> dict:
 def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], index: int = 0,
                    seed: int = 0, config: TrialConfig = TrialConfig(),
                    on_attempt: Callable[[AttemptRecord, Frame], None] | None = None,
-                   extra: dict | None = None) -> ExperimentRecord:
+                   extra: dict | None = None,
+                   on_plan: Callable[[Frame, Grasp | None], None] | None = None) -> ExperimentRecord:
     """Run the protocol on a prepared table.
 
     Args:
@@ -235,6 +236,8 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
             experiment then ends with ``"no_grasp"``).
         index, seed: recorded with the experiment.
         on_attempt: called after each attempt (progress bars, image strips).
+        on_plan: called with the frame and the policy's grasp (or ``None``) before the grasp is
+            executed (visual logs draw what the planner saw, then the motion).
         extra: JSON-ready facts recorded with the experiment (e.g. object names).
     """
     state = ProtocolState(table.objects(), config)
@@ -243,6 +246,8 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
         start = time.perf_counter()
         frame = table.capture()
         grasp = policy(frame)
+        if on_plan is not None:
+            on_plan(frame, grasp)
         if grasp is None:
             state.no_grasp = True
             break

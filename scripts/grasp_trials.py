@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="write every experiment and attempt, and the totals, to this JSON file")
     p.add_argument("--csv", help="write one row per attempt to this CSV file")
     p.add_argument("--strip", help="write an image strip (RGB + grasp | raw depth | planner depth) per attempt here")
+    p.add_argument("--rerun", metavar="FILE.rrd", help="write every attempt to one Rerun recording (3D: the depths "
+                   "as point clouds, grasps, the arm's motion; docs/visual_logs.md); needs pip install -e '.[viz]'")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--paper", action="store_true", help="Table V in simulation: the paper's protocol for "
                    "raw, inpaint, dfnet and gt on identical scenes (and gt on pybullet); writes --out-dir")
@@ -106,7 +108,7 @@ def options_from_args(args):
         image_size=args.image_size, split=args.split, objects_dir=args.objects_dir, mesh_scale=args.mesh_scale,
         real_config=args.real_config,
         execute=args.execute, dfnet_weights=args.dfnet_weights, detector_weights=args.detector_weights,
-        strip_dir=args.strip, drop_xyz=args.drop_xyz, home_joints=args.home_joints, tracker_pose=args.tracker_pose)
+        strip_dir=args.strip, rerun=args.rerun, drop_xyz=args.drop_xyz, home_joints=args.home_joints, tracker_pose=args.tracker_pose)
 
 
 @cli_errors

@@ -74,6 +74,9 @@ class SimArm:
         self.target: int | None = None
         self._tol = settle_tol_rad
         self._settle_s = settle_timeout_s
+        # optional ``observer(t_s, q)``, called after every physics step of a motion (visual logs
+        # sample the arm's path through it: envs/rerun_trials.py)
+        self.observer = None
 
     def set_target(self, object_id: int | None) -> None:
         """The object the next grasp aims at: it may be nudged more than the others."""
@@ -131,6 +134,8 @@ class SimArm:
         for i in range(n_total):
             w.set_arm_target(sample(min((i + 1) * w.dt, duration_s)))
             w.step()
+            if self.observer is not None:
+                self.observer(w.time_s, w.arm_q())
             if i % every == 0:
                 hit = monitor.check()
                 first = first or hit

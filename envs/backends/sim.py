@@ -124,6 +124,7 @@ class SimBackend:
         self.K = self.camera.K
         self.T_world_cam = fixed_view(*config.view)
         self.scene = self.rig = self.world = self.last_frame = None
+        self.arm_observer = None  # ``(t_s, q)`` callback handed to every rebuilt arm (sim.sim_devices.SimArm.observer)
         self._all, self._builds, self._seed, self._moved = (), 0, 0, True
 
     # -- objects --------------------------------------------------------------------------------
@@ -216,6 +217,7 @@ class SimBackend:
             RobotWorldConfig(engine=c.engine), world_objects_from_scene(scene, self.lookup),
             camera=lambda w: SimCamera(w, scene, self.camera, T_world_cam=self.T_world_cam, seed=cam_seed,
                                        with_ground_truth=True))
+        self.rig.arm.observer = self.arm_observer
         self.scene = scene
         self.world.step(int(round(c.settle_s / self.world.dt)))
 
