@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from envs.run_trials import TrialsOptions, run_trials
+from grasping.depth_sources import spec_uses_sensor
 from grasping.pipeline import GraspPipeline, MissingWeightsError, PipelineConfig
-from grasping.trials import ExperimentRecord, total, write_json
+from grasping.trials import PAPER_SUCCESS_FOOTNOTE, ExperimentRecord, paper_success_cell, total, write_json
 from transcg.io import atomic_write_bytes, atomic_write_text
 
 PAPER_DEPTHS = ("raw", "inpaint", "dfnet", "gt")
@@ -61,7 +62,7 @@ def paper_options(**overrides) -> TrialsOptions:
 
 
 def _one(opts: TrialsOptions, engine: str, depth: str, progress: bool) -> PaperRow:
-    camera = "ideal" if depth == "gt" else opts.camera
+    camera = opts.camera if spec_uses_sensor(depth) else "ideal"
     run = dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera)
     start = time.perf_counter()
     try:
@@ -121,21 +122,34 @@ def _ci(interval) -> str:
 
 
 def markdown_table(rows: list[PaperRow], paper_note: bool = True) -> str:
-    """Table V as markdown: one line per row, both success rates, completion, intervals, time."""
-    head = ("| depth | engine | camera | objects | attempts | paper success (objects / attempts) "
-            "| success (successes / attempts) [95 % CI] | completion (grasped / objects) [95 % CI] | wall time |")
+    """Table V as markdown: one line per row, both success rates (the paper's only where completion
+    is 100 %, a dash with a footnote elsewhere), completion, intervals, the share of the planner's
+    cloud more than 3 cm in front of the true surface, time."""
+    head = ("| depth | engine | camera | objects | attempts | paper success (objects / attempts)¹ "
+            "| success (successes / attempts) [95 % CI] | completion (grasped / objects) [95 % CI] "
+            "| phantoms² | wall time |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         if r.skipped:
-            lines.append(f"| {r.depth} | {r.engine} | {r.camera} | – | – | skipped: {r.skipped.split('. ')[0]} | | | |")
+            lines.append(f"| {r.depth} | {r.engine} | {r.camera} | – | – | skipped: {r.skipped.split('. ')[0]} "
+                         f"| | | | |")
             continue
         c = r.totals
         lines.append(f"| {r.depth} | {r.engine} | {r.camera} | {c['num_objects']} | {c['num_attempts']} | "
-                     f"{_pct(c['paper_success_rate'])} | {_pct(c['success_rate'])}{_ci(c['success_ci95'])} | "
-                     f"{_pct(c['completion_rate'])}{_ci(c['completion_ci95'])} | {r.wall_s / 60:.1f} min |")
+                     f"{paper_success_cell(c, _pct, '–¹')} | {_pct(c['success_rate'])}{_ci(c['success_ci95'])} | "
+                     f"{_pct(c['completion_rate'])}{_ci(c['completion_ci95'])} | {_pct(c.get('phantom_fraction'))} | "
+                     f"{r.wall_s / 60:.1f} min |")
     if paper_note:
-        lines.append("| *paper, DFNet (real UR5)* | – | D435 | 37 | 46 | 80.4 % | 80.4 % [67, 89] | 100.0 % [91, 100] | – |")
-    return "\n".join(lines)
+        lines.append("| *paper, DFNet (real UR5)* | – | D435 | 37 | 46 | 80.4 % | 80.4 % [67, 89] | 100.0 % [91, 100] "
+                     "| – | – |")
+    return "\n".join(lines) + "\n\n" + TABLE_FOOTNOTES
+
+
+#: The footnotes under every markdown Table V.
+TABLE_FOOTNOTES = (f"¹ {PAPER_SUCCESS_FOOTNOTE[0].upper()}{PAPER_SUCCESS_FOOTNOTE[1:]}; success (successes / "
+                   f"attempts) is the column that is always defined.  \n"
+                   f"² Phantoms: share of the planner's cloud lying more than 3 cm in front of the true surface at "
+                   f"its pixel, mean over the attempts (simulation only).")
 
 
 def bar_chart_png(rows: list[PaperRow], path, title: str = "Table V, simulated") -> Path:

@@ -19,7 +19,8 @@ from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from envs.attempt_strips import save_attempt_strip
 from envs.rerun_log import Recording
 from envs.rerun_trials import TrialRecorder
-from grasping.pipeline import DEPTH_SOURCES, DETECTORS, GraspPipeline, PipelineConfig
+from grasping.depth_sources import check_depth_spec, spec_uses_ground_truth
+from grasping.pipeline import DETECTORS, GraspPipeline, PipelineConfig
 from grasping.grasp_group import Grasp
 from grasping.trials import ExperimentRecord, TrialConfig, run_experiment
 
@@ -70,13 +71,15 @@ class TrialsOptions:
     def __post_init__(self) -> None:
         if self.experiments < 1:
             raise ValueError(f"experiments must be >= 1, got {self.experiments}")
-        bad = [d for d in self.depths if d not in DEPTH_SOURCES]
-        if not self.depths or bad:
-            raise ValueError(f"depth sources must be some of {DEPTH_SOURCES}, got {self.depths}")
+        if not self.depths:
+            raise ValueError("depths must name at least one depth source")
+        for spec in self.depths:
+            check_depth_spec(spec)
         if self.detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
-        if self.backend == "real" and "gt" in self.depths:
-            raise ValueError("--depth gt needs simulated ground truth; not available with --backend real")
+        oracles = [d for d in self.depths if spec_uses_ground_truth(d)]
+        if self.backend == "real" and oracles:
+            raise ValueError(f"--depth {oracles[0]} needs simulated ground truth; not available with --backend real")
         if self.backend == "real" and self.real_config is None:
             raise ValueError("--backend real needs --real-config PATH (see envs/real/config.py)")
         if self.execute and self.backend != "real":

@@ -3,13 +3,18 @@
 ``GraspPipeline(PipelineConfig(depth="inpaint", detector="analytic"))`` is a *policy* for
 :func:`grasping.trials.run_experiment`: ``pipeline(frame) -> world-frame Grasp | None``.
 
-Depth sources (what the detector sees):
+Depth sources (what the detector sees; ``grasping.depth_sources``, each a
+``transcg.completion.DepthCompletion``):
 
 - ``raw``: the sensor's depth as captured (holes and wrong depth on glass).
 - ``dfnet``: DFNet-completed depth (``transcg.infer.DepthCompleter``: scale to 320×240, refine,
   scale back), needs trained weights.
 - ``gt``: the simulator's exact depth (an oracle; not available on the real robot).
 - ``inpaint``: a classical baseline: OpenCV ``cv2.inpaint`` (Telea) of the missing pixels.
+- ``degraded:key=value,...``: the exact depth with controlled errors (``grasping.degraded``).
+
+In simulation every call also records, in ``last``, the glass RMSE of the depth and the share of
+the cloud lying more than 3 cm in front of the true surface (``phantom_fraction``).
 
 Planners: ``analytic`` (``grasping.baseline.AntipodalPlanner``, no training needed) or ``learned``
 (``grasping.detector.GraspDetector`` weights). The cloud is cut to a world-frame workspace box
@@ -30,6 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from grasping.clearance import body_hits
+from grasping.depth_sources import (DEPTH_SOURCES, INPAINT_UNITS_PER_M, MissingWeightsError, FrameDepth,  # noqa: F401
+                                    build_completion, check_depth_spec, cloud_phantom_fraction, glass_rmse,
+                                    inpaint_depth)
 from grasping.device_protocols import Frame
 from grasping.execute import PRESHAPE_MARGIN_M
 from grasping.grasp_group import Grasp, GraspGroup
@@ -37,17 +45,11 @@ from grasping.pointcloud import CloudConfig, depth_to_cloud, voxel_downsample
 from grasping.robot_model import GRIPPER_STROKE_M
 from transcg.geometry import backproject, transform_points
 
-DEPTH_SOURCES = ("raw", "dfnet", "gt", "inpaint")
-INPAINT_UNITS_PER_M = 4000.0  # inpainting works on uint16 depth in 0.25 mm steps (up to 16 m)
 DETECTORS = ("analytic", "learned")
 DETECTOR_TRAINING_HINT = ("train the detector with `python scripts/train_grasp.py data --data runs/grasp_data` "
                           "then `python scripts/train_grasp.py train --data runs/grasp_data --out runs/grasp_cpu` "
                           "and copy runs/grasp_cpu/model.safetensors to grasping/weights/detector.safetensors, "
                           "or pass --detector-weights runs/grasp_cpu/model.safetensors")
-
-
-class MissingWeightsError(FileNotFoundError):
-    """A depth source or detector needs weights that are not there (the message says how to train)."""
 
 
 def default_detector_weights() -> Path:
@@ -60,7 +62,8 @@ class PipelineConfig:
     """Choices of the pipeline.
 
     Attributes:
-        depth: one of :data:`DEPTH_SOURCES`; detector: one of :data:`DETECTORS`.
+        depth: one of :data:`DEPTH_SOURCES` or a degraded-oracle spec (``grasping.depth_sources``);
+            detector: one of :data:`DETECTORS`.
         dfnet_weights, detector_weights: weight files (``None`` = the packaged defaults).
         num_points: cloud size handed to the planner.
         workspace_min, workspace_max: world-frame box (metres) the cloud is cut to.
@@ -111,8 +114,7 @@ class PipelineConfig:
     min_score: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.depth not in DEPTH_SOURCES:
-            raise ValueError(f"depth must be one of {DEPTH_SOURCES}, got {self.depth!r}")
+        check_depth_spec(self.depth)
         if self.detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
         if self.num_points < 1 or self.max_candidates < 1:
@@ -122,63 +124,15 @@ class PipelineConfig:
                              f"{self.workspace_max} on every axis")
 
 
-def inpaint_depth(depth_m: np.ndarray, radius_px: int = 5) -> np.ndarray:
-    """Fill the missing (0) pixels of a depth map with OpenCV's Telea inpainting.
-
-    Args:
-        depth_m: H×W float32 metres, 0 = missing.
-    Returns:
-        H×W float32 metres; valid pixels unchanged, holes filled from their border.
-    """
-    import cv2
-
-    depth = np.asarray(depth_m, dtype=np.float32)
-    if depth.ndim != 2:
-        raise ValueError(f"depth_m must be H×W, got shape {depth.shape}")
-    holes = (depth <= 0) | ~np.isfinite(depth)
-    if not holes.any() or holes.all():
-        return np.where(holes, 0.0, depth).astype(np.float32)
-    # uint16 in 0.25 mm units: cv2.inpaint's float32 path returns garbage (negative and spurious
-    # values) in the OpenCV build we use, its 16-bit path is correct.
-    units = np.clip(np.where(holes, 0.0, depth) * INPAINT_UNITS_PER_M, 0, 65535).round().astype(np.uint16)
-    filled = cv2.inpaint(units, holes.astype(np.uint8), radius_px, cv2.INPAINT_TELEA)
-    return np.where(holes, filled.astype(np.float32) / INPAINT_UNITS_PER_M, depth).astype(np.float32)
-
-
-def make_depth_source(name: str, dfnet_weights=None) -> Callable[[Frame], np.ndarray]:
-    """``frame -> H×W float32 depth (metres)`` for one of :data:`DEPTH_SOURCES`.
+def make_depth_source(name: str, dfnet_weights=None) -> FrameDepth:
+    """``frame (, seed) -> H×W float32 depth (metres)`` for a depth spec: one of
+    :data:`DEPTH_SOURCES` or a degraded oracle (``grasping.depth_sources``), built through the
+    ``transcg.completion`` protocol.
 
     Raises:
         MissingWeightsError: ``dfnet`` without weights (names the training script).
     """
-    if name == "raw":
-        return lambda frame: np.asarray(frame.depth_m, dtype=np.float32)
-    if name == "inpaint":
-        return lambda frame: inpaint_depth(frame.depth_m)
-    if name == "gt":
-        def oracle(frame: Frame) -> np.ndarray:
-            if "depth_gt" not in frame.extras:
-                raise ValueError("depth source 'gt' needs ground-truth depth in frame.extras['depth_gt'] "
-                                 "(simulation only); use raw, inpaint or dfnet on the real robot")
-            return np.asarray(frame.extras["depth_gt"], dtype=np.float32)
-        return oracle
-    if name == "dfnet":
-        completer = _depth_completer(dfnet_weights)
-        return lambda frame: completer.complete(frame.rgb, frame.depth_m)
-    raise ValueError(f"depth source must be one of {DEPTH_SOURCES}, got {name!r}")
-
-
-def _depth_completer(weights):
-    from transcg.infer import DepthCompleter, default_weights_path
-
-    path = Path(weights) if weights is not None else default_weights_path()
-    if not path.is_file():
-        raise MissingWeightsError(
-            f"--depth dfnet needs DFNet weights, but {path} does not exist. Train them with "
-            f"`python scripts/train_dfnet.py --data-root <TransCG root> --out runs/dfnet` and copy "
-            f"runs/dfnet/best.safetensors to {default_weights_path()} (or pass --dfnet-weights PATH); "
-            f"meanwhile use --depth inpaint, raw or gt")
-    return DepthCompleter(weights=str(path))
+    return FrameDepth(build_completion(name, dfnet_weights))
 
 
 def make_planner(name: str, weights=None) -> Callable[..., GraspGroup]:
@@ -299,6 +253,15 @@ def select_grasp(grasps: GraspGroup, T_world_cam: np.ndarray, config: PipelineCo
     return None
 
 
+def depth_figures(depth_m: np.ndarray, frame: Frame) -> dict:
+    """``{"glass_rmse_m": ...}`` of the planner's depth against the frame's ground truth (on the
+    transparent mask); ``{}`` without ground truth (the real robot). The cloud's phantom fraction
+    is added once the cloud is sampled."""
+    if "depth_gt" not in frame.extras or "mask" not in frame.extras:
+        return {}
+    return {"glass_rmse_m": glass_rmse(depth_m, frame.extras["depth_gt"], frame.extras["mask"])}
+
+
 class GraspPipeline:
     """Policy ``frame -> the best Grasp in the world frame, or None``.
 
@@ -322,17 +285,21 @@ class GraspPipeline:
         self.seed, self.calls = int(seed), 0
 
     def grasps(self, frame: Frame) -> GraspGroup:
-        """All planned grasps (camera frame, best first) for ``frame``; also fills ``last``."""
+        """All planned grasps (camera frame, best first) for ``frame``; also fills ``last``
+        (the depth, the workspace mask, the cloud and, in simulation, :func:`depth_figures`)."""
         seed = self.seed + self.calls
         self.calls += 1
-        depth = self.depth_source(frame)
+        depth = self.depth_source(frame, seed)
         cfg = self.config
         mask = workspace_mask(depth, frame.K, frame.T_world_cam, cfg.workspace_min, cfg.workspace_max)
-        self.last = {"depth_m": depth, "mask": mask}
+        self.last = {"depth_m": depth, "mask": mask, **depth_figures(depth, frame)}
         if mask.sum() < 32:
             return GraspGroup()
-        cloud = depth_to_cloud(depth, frame.K, CloudConfig(num_points=cfg.num_points), seed=seed, mask=mask)
+        cloud, index = depth_to_cloud(depth, frame.K, CloudConfig(num_points=cfg.num_points), seed=seed, mask=mask,
+                                      return_indices=True)
         self.last["cloud"] = cloud
+        if "depth_gt" in frame.extras:
+            self.last["phantom_fraction"] = cloud_phantom_fraction(depth, frame.extras["depth_gt"], index)
         if cfg.detector == "analytic":  # also try straight-down approaches (rims, necks)
             down_cam = np.asarray(frame.T_world_cam, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, -1.0])
             grasps = self.planner(cloud, seed=seed, down_cam=down_cam)

@@ -10,7 +10,10 @@ grasp, execute it. Per experiment and in total (docs/architecture.md#robot-proto
 
 The two success rates are the same number when every object is grasped (100 % completion, as in
 all the paper's experiments); successful attempts / attempts stays meaningful when objects are
-left over (objects / attempts exceeds 100 % when an experiment ends early), so both are reported.
+left over (objects / attempts exceeds 100 % when an experiment ends early), so the tables print
+the paper's ratio only where completion is 100 % (a dash with a footnote elsewhere; the JSON keeps
+the ratio). In simulation every attempt also records the share of the planner's cloud lying more
+than 3 cm in front of the true surface (``phantom_fraction``) and the glass RMSE of its depth.
 Our success and the completion rate are binomial proportions and come with Wilson 95 % score
 intervals (:func:`wilson_interval`); the paper's ratio is not a proportion and has none.
 
@@ -159,6 +162,9 @@ class AttemptRecord:
     contact: str = ""  # the robot contact that stopped a motion ("link <-> body"), if any
     peak_force_n: float = 0.0  # largest summed external contact force of the attempt, newtons
     bodies: str = ""  # every "link <-> body" the robot touched, ";"-separated, strongest first
+    # simulation only (None on the real robot): the planner's depth against the exact depth
+    phantom_fraction: float | None = None  # share of the planner's cloud > 3 cm in front of the true surface
+    glass_rmse_m: float | None = None  # RMSE of the planner's depth on the transparent mask, metres
 
 
 @dataclass(frozen=True)
@@ -175,8 +181,8 @@ class ExperimentRecord:
 
     @property
     def counts(self) -> dict:
-        return counts(len(self.objects), len(self.attempts), len(self.grasped),
-                      sum(a.success for a in self.attempts))
+        return {**counts(len(self.objects), len(self.attempts), len(self.grasped),
+                         sum(a.success for a in self.attempts)), **depth_figures(self.attempts)}
 
     def to_dict(self) -> dict:
         return {"index": self.index, "seed": self.seed, "objects": list(self.objects),
@@ -217,10 +223,23 @@ def _as_list(interval):
 
 
 def total(experiments: Iterable[ExperimentRecord]) -> dict:
-    """Totals over experiments: sums of the counts, then the rates of the sums."""
+    """Totals over experiments: sums of the counts, then the rates of the sums, and the depth
+    figures over every attempt (:func:`depth_figures`)."""
     exps = list(experiments)
-    return counts(sum(len(e.objects) for e in exps), sum(len(e.attempts) for e in exps),
-                  sum(len(e.grasped) for e in exps), sum(a.success for e in exps for a in e.attempts))
+    return {**counts(sum(len(e.objects) for e in exps), sum(len(e.attempts) for e in exps),
+                     sum(len(e.grasped) for e in exps), sum(a.success for e in exps for a in e.attempts)),
+            **depth_figures([a for e in exps for a in e.attempts])}
+
+
+def depth_figures(attempts: Iterable[AttemptRecord]) -> dict:
+    """Mean ``phantom_fraction`` and ``glass_rmse_m`` over the attempts that have them (each
+    ``None`` when none has: the real robot has no ground truth)."""
+    attempts = list(attempts)
+    out = {}
+    for key in ("phantom_fraction", "glass_rmse_m"):
+        values = [getattr(a, key) for a in attempts if getattr(a, key) is not None]
+        out[key] = float(np.mean(values)) if values else None
+    return out
 
 
 def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], index: int = 0,
@@ -233,7 +252,9 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
     Args:
         table: the table (its objects already placed).
         policy: ``frame -> Grasp`` in the world frame, or ``None`` if it finds no grasp (the
-            experiment then ends with ``"no_grasp"``).
+            experiment then ends with ``"no_grasp"``). A policy with a ``last`` dict (as
+            ``grasping.pipeline.GraspPipeline``) that holds ``phantom_fraction`` or
+            ``glass_rmse_m`` has them recorded with the attempt.
         index, seed: recorded with the experiment.
         on_attempt: called after each attempt (progress bars, image strips).
         on_plan: called with the frame and the policy's grasp (or ``None``) before the grasp is
@@ -253,7 +274,8 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
             break
         result = table.attempt(grasp, frame)
         state.record(result)
-        rec = _record(index, state.attempts, result, grasp, time.perf_counter() - start)
+        rec = _record(index, state.attempts, result, grasp, time.perf_counter() - start,
+                      getattr(policy, "last", None) or {})
         records.append(rec)
         if on_attempt is not None:
             on_attempt(rec, frame)
@@ -261,12 +283,18 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
                             state.end_reason() or "no_grasp", {**(extra or {}), "lost": list(state.lost)})
 
 
-def _record(index: int, attempt: int, result: AttemptResult, grasp: Grasp, elapsed_s: float) -> AttemptRecord:
+def _record(index: int, attempt: int, result: AttemptResult, grasp: Grasp, elapsed_s: float,
+            facts: dict) -> AttemptRecord:
     d = result.outcome.details
     return AttemptRecord(index, attempt, bool(result.outcome.success), result.outcome.kind, result.target,
                          result.removed, str(d.get("stage", "")), grasp.score, grasp.width_m,
                          tuple(float(v) for v in grasp.row()), elapsed_s, str(d.get("collision") or ""),
-                         float(d.get("peak_force_n", 0.0)), ";".join(d.get("contacts", ())))
+                         float(d.get("peak_force_n", 0.0)), ";".join(d.get("contacts", ())),
+                         _optional_float(facts.get("phantom_fraction")), _optional_float(facts.get("glass_rmse_m")))
+
+
+def _optional_float(value) -> float | None:
+    return None if value is None else float(value)
 
 
 def _pct(x) -> str:
@@ -282,11 +310,25 @@ TABLE_V_HEADER = ("experiment", "objects", "attempts", "paper success (objects/a
                   "grasped", "end")
 
 
+#: The footnote of a "paper success" cell left out (:func:`paper_success_cell`).
+PAPER_SUCCESS_FOOTNOTE = ("paper success = objects / attempts, the paper's formula, is printed only where every "
+                          "object was grasped (completion 100 %, as in all the paper's experiments): it assumes so, "
+                          "and reads above 100 % when an experiment ends early")
+
+
+def paper_success_cell(c: dict, pct, dash: str) -> str:
+    """The "paper success" cell of the counts ``c``: ``pct(objects / attempts)`` where every object
+    was grasped, else ``dash`` (see :data:`PAPER_SUCCESS_FOOTNOTE`)."""
+    if c["paper_success_rate"] is None or c["num_grasped"] != c["num_objects"]:
+        return dash
+    return pct(c["paper_success_rate"])
+
+
 def table_v_rows(experiments: Iterable[ExperimentRecord]) -> list[tuple[str, ...]]:
     """Table V cells per experiment and the total, in the order of :data:`TABLE_V_HEADER`."""
     exps = list(experiments)
     rows = [(str(e.index + 1), e.counts, e.end_reason) for e in exps] + [("total", total(exps), "")]
-    return [(name, str(c["num_objects"]), str(c["num_attempts"]), _pct(c["paper_success_rate"]),
+    return [(name, str(c["num_objects"]), str(c["num_attempts"]), paper_success_cell(c, _pct, "-*"),
              _pct(c["success_rate"]) + _ci(c["success_ci95"]), _pct(c["completion_rate"]) + _ci(c["completion_ci95"]),
              str(c["num_grasped"]), end) for name, c, end in rows]
 
@@ -299,8 +341,9 @@ def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> 
     line = lambda cells: " | ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
     lines = [title] if title else []
     lines += [line(TABLE_V_HEADER), "-" * len(line(TABLE_V_HEADER))] + [line(r) for r in rows]
-    lines.append("paper success = objects / attempts (the paper's Table V); success = successful attempts / "
-                 "attempts; completion = grasped objects / objects; [95% CI] = Wilson score interval")
+    lines.append("success = successful attempts / attempts (always defined); completion = grasped objects / "
+                 "objects; [95% CI] = Wilson score interval")
+    lines.append(f"* {PAPER_SUCCESS_FOOTNOTE}")
     return "\n".join(lines)
 
 
@@ -323,7 +366,12 @@ def write_json(path, runs: dict[str, list[ExperimentRecord]], config: dict) -> N
 
 
 CSV_FIELDS = ("run", "experiment", "seed", "attempt", "success", "kind", "stage", "target", "removed",
-              "score", "width_m", "elapsed_s", "contact", "peak_force_n", "bodies")
+              "score", "width_m", "elapsed_s", "contact", "peak_force_n", "bodies", "phantom_fraction",
+              "glass_rmse_m")
+
+
+def _opt(value) -> str:
+    return "" if value is None else f"{value:.4g}"
 
 
 def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
@@ -340,5 +388,6 @@ def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
                                  "removed": "" if a.removed is None else a.removed,
                                  "score": f"{a.score:.6g}", "width_m": f"{a.width_m:.6g}",
                                  "elapsed_s": f"{a.elapsed_s:.3f}", "contact": a.contact,
-                                 "peak_force_n": f"{a.peak_force_n:.1f}", "bodies": a.bodies})
+                                 "peak_force_n": f"{a.peak_force_n:.1f}", "bodies": a.bodies,
+                                 "phantom_fraction": _opt(a.phantom_fraction), "glass_rmse_m": _opt(a.glass_rmse_m)})
     atomic_write_bytes(path, buf.getvalue().encode())

@@ -35,8 +35,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (DFNet-completed; the shipped weights "
               "transcg/weights/dfnet.safetensors or --dfnet-weights), gt (simulated ground truth, an oracle), "
-              "inpaint (OpenCV inpainting of the missing pixels, a classical baseline). A comma list (e.g. "
-              "raw,inpaint,gt) runs each on identical scenes. Default inpaint")
+              "inpaint (OpenCV inpainting of the missing pixels, a classical baseline), degraded:key=value,... "
+              "(gt with controlled errors, e.g. degraded:bias=0.02,noise=0.01; docs/completion_sweep.md). A "
+              "comma list (e.g. raw,inpaint,gt) runs each on identical scenes. Default inpaint")
 DETECTOR_HELP = ("analytic (antipodal sampling on the cloud, grasping/baseline.py; needs no training) or "
                  "learned (GraspNet-baseline network; shipped weights grasping/weights/detector.safetensors, "
                  "see detector.json there). Default analytic: it scores higher than the shipped network "
@@ -100,10 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def options_from_args(args):
     from envs.run_trials import TrialsOptions, parse_count
+    from grasping.depth_sources import split_depth_list
 
     return TrialsOptions(
         experiments=args.experiments, num_objects=parse_count(args.num_objects), seed=args.seed,
-        depths=tuple(d.strip() for d in args.depth.split(",") if d.strip()), detector=args.detector,
+        depths=split_depth_list(args.depth), detector=args.detector,
         backend=args.backend, engine=args.engine, camera=args.camera, quality=args.quality,
         image_size=args.image_size, split=args.split, objects_dir=args.objects_dir, mesh_scale=args.mesh_scale,
         real_config=args.real_config,

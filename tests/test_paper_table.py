@@ -52,10 +52,13 @@ def test_markdown_table_has_both_success_rates_completion_and_intervals():
     assert "paper success (objects / attempts)" in lines[0] and "[95 % CI]" in lines[0]
     gt = next(line for line in lines if line.startswith("| gt |"))
     # 3 objects, 4 attempts: paper 3/4, ours 3/4 [30, 95], completion 3/3 [44, 100]
-    assert "| 3 | 4 | 75.0 % | 75.0 % [30, 95] | 100.0 % [44, 100] | 1.5 min |" in gt
+    assert "| 3 | 4 | 75.0 % | 75.0 % [30, 95] | 100.0 % [44, 100] | – | 1.5 min |" in gt
     raw = next(line for line in lines if line.startswith("| raw |"))
-    assert "| 3 | 4 | 75.0 % | 25.0 % [5, 70] | 33.3 % [6, 79] |" in raw  # objects/attempts flatters it
-    assert "skipped: --depth dfnet needs DFNet weights" in text and "80.4 %" in lines[-1]
+    # objects/attempts (75 %) would flatter it: completion is below 100 %, so a dash with a footnote
+    assert "| 3 | 4 | –¹ | 25.0 % [5, 70] | 33.3 % [6, 79] |" in raw
+    paper = next(line for line in lines if line.startswith("| *paper"))
+    assert "skipped: --depth dfnet needs DFNet weights" in text and "80.4 %" in paper
+    assert lines[-2].startswith("¹ Paper success") and lines[-1].startswith("² Phantoms")
     assert set(runs_of(_rows())) == {"gt/mujoco", "raw/mujoco"}
 
 

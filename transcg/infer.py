@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
 from transcg.cpu import resolve_conv_path
 from transcg.fast_inference import build_inference_model
+from transcg.gated_height import INFERENCE_PATH
 from transcg.int8 import find_calibration
 from transcg.model import DFNet, load_dfnet
 
@@ -64,7 +65,8 @@ def _load_default_model(device: str) -> DFNet:
 
 
 class DepthCompleter:
-    """Complete raw depth of transparent objects with DFNet.
+    """Complete raw depth of transparent objects with DFNet (a ``transcg.completion.DepthCompletion``:
+    ``name`` ``"dfnet"``, ``config`` the weights and the inference settings).
 
     Args:
         weights: path to a ``.safetensors`` file from :func:`transcg.model.save_weights`, or None
@@ -104,19 +106,26 @@ class DepthCompleter:
         wants_int8 = resolve_conv_path(precision, self.device, compile) == "int8"
         calibration = find_calibration(model, source) if wants_int8 else None
         self.precision = resolve_conv_path(precision, self.device, compile, int8_calibrated=calibration is not None)
+        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.gated_height)
+            self.precision = INFERENCE_PATH
         self.net = build_inference_model(model, self.precision, self.device, compile=compile,
                                          int8_calibration=calibration)
         self.image_size = tuple(int(s) for s in image_size)
         self.convention = _resolve_convention(convention, source, depth_range)
         self.depth_range = (self.convention.depth_min, self.convention.depth_max)
         self.batch_size = int(batch_size)
+        self.name = "dfnet"
+        self.config = {"weights": None if source is None else str(source), "precision": self.precision,
+                       "image_size": list(self.image_size), "depth_range": list(self.depth_range),
+                       "official": bool(self.convention.official)}
 
-    def complete(self, rgb, depth) -> np.ndarray:
+    def complete(self, rgb, depth, K=None) -> np.ndarray:
         """Refined depth for one image or a batch.
 
         Args:
             rgb: H×W×3 or B×H×W×3 RGB, uint8 (0–255) or float in [0, 1]; numpy or torch.
             depth: H×W or B×H×W raw depth in metres, float; 0 or NaN = missing.
+            K: the intrinsics (``transcg.completion`` protocol); DFNet does not use them.
 
         Returns:
             float32 refined depth in metres with the shape of ``depth``; no NaN, values ≥ 0; depth
@@ -131,6 +140,10 @@ class DepthCompleter:
             stop = start + self.batch_size
             out[start:stop] = self._run(rgb_np[start:stop], depth_np[start:stop])
         return out[0] if single else out
+
+    def complete_batch(self, rgbs, depths, Ks=None) -> np.ndarray:
+        """B×H×W refined depth of a batch (the protocol's optional batch method)."""
+        return self.complete(rgbs, depths)
 
     def _run(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         if self.convention.official:  # exactly the official inference
