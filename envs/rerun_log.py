@@ -150,7 +150,7 @@ def log_object_pose(rec: Recording, root: str, key: int, T_world_obj) -> None:
 
 def clear_object(rec: Recording, root: str, key: int) -> None:
     """An object has left the table (grasped or lost): it disappears from here on."""
-    rec.log(f"{root}/world/objects/obj{int(key)}", rec.rr.Clear(recursive=True))
+    rec.log(f"{root}/world/objects/obj{int(key)}", rec.rr.Clear(recursive=False))
 
 
 # -- the camera ------------------------------------------------------------------------------------
