@@ -10,7 +10,47 @@ import numpy as np
 import pytest
 
 from sim.generate import PRESETS, generate, preset
-from sim.generate.fidelity import dataset_rates, sample_counts
+from sim.generate.fidelity import (MIN_CLEAR_PIXELS, SMALL_SWEEP, dataset_rates, goal_failures, sample_counts,
+                                   summarize, sweep_seeds)
+
+#: The slow sweeps' seeds (issue 28): the goals must hold at the worst of >= 20 seeds of the tiny
+#: preset and of several of the small settings, none of them a seed the other tests use.
+SWEEP_TINY_SEEDS = range(1000, 1020)
+SWEEP_SMALL_SEEDS = range(1000, 1003)
+
+
+def _rates(missing: float, clear_failed: float, clear_pixels: int = 1000) -> dict:
+    return {"samples": 4, "opaque_missing": missing, "worst_sample_missing": 2 * missing,
+            "opaque_median_rel_err": 0.002, "clear_pixels": clear_pixels, "clear_failed": clear_failed}
+
+
+def test_summarize_takes_median_and_worst_seed():
+    per_seed = [{"seed": s, "d435": _rates(m, g), "l515": _rates(m / 10, g, p)}
+                for s, m, g, p in [(7, 0.01, 0.9, 5000), (8, 0.04, 0.85, 10), (9, 0.02, 0.95, 5000)]]
+    sm = summarize(per_seed)
+    assert sm["d435"]["opaque_missing"] == {"median": 0.02, "worst": 0.04, "worst_seed": 8, "seeds": 3}
+    assert sm["d435"]["clear_failed"]["worst"] == 0.85 and sm["d435"]["clear_failed"]["worst_seed"] == 8
+    # seed 8's L515 saw 10 clear pixels (< MIN_CLEAR_PIXELS): not judged on glass
+    assert 10 < MIN_CLEAR_PIXELS and sm["l515"]["clear_failed"]["seeds"] == 2
+    assert sm["l515"]["clear_failed"]["worst"] == 0.9 and sm["l515"]["clear_failed"]["worst_seed"] == 7
+    assert goal_failures(sm) == []
+    per_seed[1]["d435"]["opaque_missing"] = 0.081  # issue 28's seed 2718 figure
+    per_seed[2]["l515"]["clear_failed"] = 0.5
+    fails = goal_failures(summarize(per_seed))
+    assert len(fails) == 2 and "d435 opaque missing 8.10% at seed 8" in fails[0] and "l515 clear glass" in fails[1]
+
+
+def test_summarize_without_glass_in_view_and_bad_seeds():
+    sm = summarize([{"seed": 1, "d435": _rates(0.01, float("nan"), 0), "l515": _rates(0.0, float("nan"), 0)}])
+    assert sm["d435"]["clear_failed"]["seeds"] == 0 and sm["d435"]["clear_failed"]["worst_seed"] is None
+    assert goal_failures(sm) == []  # no glass judged: only the opaque goals apply
+    with pytest.raises(ValueError, match="at least one"):
+        summarize([])
+    for seeds in ([], [3, 3], [-1]):
+        with pytest.raises(ValueError, match="distinct non-negative"):
+            sweep_seeds(seeds)
+    with pytest.raises(ValueError, match="unknown preset"):
+        sweep_seeds([1], "huge")
 
 
 def _check(rates: dict, label: str) -> None:
@@ -71,3 +111,25 @@ def test_opaque_surfaces_hold_at_tiny_on_several_seeds(tmp_path, seed):
 def test_opaque_surfaces_hold_at_every_preset(tmp_path, name):
     generate(tmp_path, preset(name, seed=5, scenes=2, perspectives=2), workers=1, progress=False)
     _check(dataset_rates(tmp_path), f"{name} seed 5")
+
+
+def _sweep_report(sweep: dict) -> str:
+    return "\n".join(f"seed {r['seed']}: d435 {r['d435']['opaque_missing']:.2%} l515 {r['l515']['opaque_missing']:.2%} "
+                     f"glass {r['d435']['clear_failed']:.1%}/{r['l515']['clear_failed']:.1%}" for r in sweep["per_seed"])
+
+
+@pytest.mark.slow
+def test_goals_hold_at_the_worst_of_20_tiny_seeds():
+    """Issue 28: D435 opaque missing <= 5 %, L515 <= 2 %, clear glass >= 80 % failed at the WORST
+    seed (docs/sensors.md; about 20 CPU minutes)."""
+    sweep = sweep_seeds(SWEEP_TINY_SEEDS, "tiny")
+    assert len(sweep["per_seed"]) >= 20
+    assert goal_failures(sweep["summary"]) == [], _sweep_report(sweep)
+    assert sweep["summary"]["d435"]["opaque_median_rel_err"]["worst"] <= 0.01, _sweep_report(sweep)
+
+
+@pytest.mark.slow
+def test_goals_hold_at_the_worst_small_seed():
+    """The same at the small settings (640×360, default quality; SMALL_SWEEP's 2 × 2 views per seed)."""
+    sweep = sweep_seeds(SWEEP_SMALL_SEEDS, "small", **SMALL_SWEEP)
+    assert goal_failures(sweep["summary"]) == [], _sweep_report(sweep)

@@ -12,12 +12,19 @@ camera (1 = D435, 2 = L515):
 These are the figures of issue 17's acceptance: D435 opaque missing ≤ 5 %, median relative error
 ≤ 1 %; L515 opaque missing ≤ 2 %; clear glass ≥ 80 % missing or wrong.
 
+:func:`sweep_seeds` measures them on one dataset per seed and :func:`summarize` gives each figure's
+median and worst seed: issue 28 asks the goals (:data:`GOALS`) to hold at the worst of at least 20
+seeds of the ``tiny`` preset and several of the ``small`` settings (``scripts/sensor_report.py
+--seeds``, the slow suite).
+
 It reads what the generator wrote (``sim.generate.worker``'s paths and poses), so it lives in
 ``sim.generate``, above ``sim.sensors`` (the generator imports the sensors, not the other way).
 """
 
 from __future__ import annotations
 
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -113,3 +120,101 @@ def _rates(a: dict) -> dict:
             "opaque_median_rel_err": float(np.median(rel)) if len(rel) else float("nan"),
             "clear_pixels": a["clear"],
             "clear_failed": a["clear_failed"] / a["clear"] if a["clear"] else float("nan")}
+
+
+# --- acceptance as a distribution over seeds (issue 28) -------------------------------------------
+
+#: Issue 17's acceptance, held at the worst seed of a sweep (docs/sensors.md): the highest opaque
+#: missing fraction per camera, and the lowest clear-glass failure fraction of either camera.
+GOALS = {"d435_opaque_missing": 0.05, "l515_opaque_missing": 0.02, "clear_failed": 0.80}
+#: A seed whose camera saw fewer clear-glass pixels than this is not judged on glass (a few
+#: pixels at an object's rim give a rate without meaning).
+MIN_CLEAR_PIXELS = 200
+#: The scale of a sweep of the ``small`` settings (640×360, ``default`` quality): 2 scenes × 2
+#: viewpoints per seed, as the slow suite's per-preset test, instead of the preset's 40 × 24.
+SMALL_SWEEP = {"scenes": 2, "perspectives": 2}
+#: Per-camera figures a sweep summarises, and whether a higher value is worse.
+SWEEP_FIGURES = {"opaque_missing": True, "worst_sample_missing": True, "opaque_median_rel_err": True,
+                 "clear_failed": False}
+
+
+def sweep_seeds(seeds, preset_name: str = "tiny", workdir=None, progress=None, **overrides) -> dict:
+    """Generate one dataset per seed and measure :func:`dataset_rates` on each.
+
+    Args:
+        seeds: master seeds (non-negative ints, no repeats).
+        preset_name: a ``sim.generate.PRESETS`` name; ``overrides`` replace its fields (``scenes``,
+            ``perspectives``, …; :data:`SMALL_SWEEP` for the ``small`` settings).
+        workdir: keep each dataset in ``workdir/{preset}-seed{seed}`` (a rerun resumes or reuses
+            it); ``None``: a temporary folder, deleted after each seed.
+        progress: optional ``callback(done, total, record)`` after each seed.
+    Returns:
+        ``{"preset", "overrides", "per_seed": [{"seed", "wall_s", "d435": rates, "l515": rates}],
+        "summary": summarize(per_seed)}`` (rates as :func:`dataset_rates`).
+    """
+    import contextlib
+    import tempfile
+
+    from sim.generate import generate, preset
+
+    seeds = [int(s) for s in seeds]
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct non-negative integers, got {seeds}")
+    config = preset(preset_name, **overrides)  # ValueError for an unknown preset or a bad field
+    per_seed = []
+    for seed in seeds:
+        t0 = time.perf_counter()
+        folder = (tempfile.TemporaryDirectory(prefix=f"sweep-{preset_name}-") if workdir is None
+                  else contextlib.nullcontext(Path(workdir) / f"{preset_name}-seed{seed}"))
+        with folder as root:
+            generate(root, replace(config, seed=seed), workers=1, progress=False)
+            rates = dataset_rates(root)
+        per_seed.append({"seed": seed, "wall_s": time.perf_counter() - t0, **rates})
+        if progress is not None:
+            progress(len(per_seed), len(seeds), per_seed[-1])
+    return {"preset": preset_name, "overrides": dict(overrides), "per_seed": per_seed,
+            "summary": summarize(per_seed)}
+
+
+def summarize(per_seed: list[dict]) -> dict:
+    """Median and worst of each figure over seeds.
+
+    Args:
+        per_seed: records with ``seed`` and per camera (``d435``, ``l515``) the rates of
+            :func:`dataset_rates`.
+    Returns:
+        ``{camera: {figure: {"median", "worst", "worst_seed", "seeds"}}}`` for the figures of
+        :data:`SWEEP_FIGURES`; ``seeds`` counts the seeds judged (NaN rates, and glass rates on
+        fewer than :data:`MIN_CLEAR_PIXELS` pixels, are left out; no seed left: NaN, worst_seed None).
+    """
+    if not per_seed:
+        raise ValueError("summarize needs at least one seed's rates")
+    out = {}
+    for cam in CAMERA_NAMES.values():
+        out[cam] = {}
+        for figure, higher_is_worse in SWEEP_FIGURES.items():
+            pairs = [(r["seed"], float(r[cam][figure])) for r in per_seed
+                     if not np.isnan(r[cam][figure])
+                     and (figure != "clear_failed" or r[cam]["clear_pixels"] >= MIN_CLEAR_PIXELS)]
+            if not pairs:
+                out[cam][figure] = {"median": float("nan"), "worst": float("nan"), "worst_seed": None, "seeds": 0}
+                continue
+            seed, worst = (max if higher_is_worse else min)(pairs, key=lambda p: p[1])
+            out[cam][figure] = {"median": float(np.median([v for _, v in pairs])), "worst": worst,
+                                "worst_seed": seed, "seeds": len(pairs)}
+    return out
+
+
+def goal_failures(summary: dict) -> list[str]:
+    """The :data:`GOALS` a sweep's worst seed misses (empty: all hold), one line each."""
+    fails = []
+    for cam in CAMERA_NAMES.values():
+        w = summary[cam]["opaque_missing"]
+        limit = GOALS[f"{cam}_opaque_missing"]
+        if not w["worst"] <= limit:  # NaN (no opaque pixel judged) fails too
+            fails.append(f"{cam} opaque missing {w['worst']:.2%} at seed {w['worst_seed']} (goal <= {limit:.0%})")
+        g = summary[cam]["clear_failed"]
+        if g["seeds"] and g["worst"] < GOALS["clear_failed"]:
+            fails.append(f"{cam} clear glass failed {g['worst']:.2%} at seed {g['worst_seed']} "
+                         f"(goal >= {GOALS['clear_failed']:.0%})")
+    return fails
