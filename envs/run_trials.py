@@ -19,7 +19,7 @@ from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from envs.attempt_strips import save_attempt_strip
 from envs.rerun_log import Recording
 from envs.rerun_trials import TrialRecorder
-from grasping.depth_sources import check_depth_spec, spec_uses_ground_truth
+from grasping.depth_sources import check_depth_spec, spec_uses_ground_truth, spec_uses_rgb
 from grasping.pipeline import DETECTORS, GraspPipeline, PipelineConfig
 from grasping.grasp_group import Grasp
 from grasping.trials import ExperimentRecord, TrialConfig, run_experiment
@@ -66,6 +66,7 @@ class TrialsOptions:
     drop_xyz: tuple | None = None
     home_joints: tuple | None = None
     tracker_pose: tuple | None = None
+    skip_rgb: bool = False  # sim: capture a black RGB (only where no depth source looks at it, no strips)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -77,6 +78,10 @@ class TrialsOptions:
             check_depth_spec(spec)
         if self.detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
+        if self.skip_rgb and (self.backend != "sim" or self.strip_dir is not None
+                              or any(spec_uses_rgb(d) for d in self.depths)):
+            raise ValueError(f"skip_rgb needs the sim backend, no strips and depth sources that never look at the "
+                             f"RGB (raw, inpaint, gt, degraded), got {self.depths}")
         oracles = [d for d in self.depths if spec_uses_ground_truth(d)]
         if self.backend == "real" and oracles:
             raise ValueError(f"--depth {oracles[0]} needs simulated ground truth; not available with --backend real")
@@ -110,7 +115,7 @@ def make_trials_backend(opts: TrialsOptions):
     return backend_from_options(opts.backend, engine=opts.engine, camera=opts.camera, quality=opts.quality,
                                 image_size=tuple(opts.image_size), scene_type="cluttered", split=opts.split,
                                 num_objects=opts.num_objects, objects_dir=opts.objects_dir, mesh_scale=opts.mesh_scale,
-                                drop_xyz=opts.drop_xyz)[0]
+                                drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb)[0]
 
 
 def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,

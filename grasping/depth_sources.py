@@ -111,6 +111,12 @@ def spec_uses_sensor(spec: str) -> bool:
     return not spec_uses_ground_truth(spec)
 
 
+def spec_uses_rgb(spec: str) -> bool:
+    """Whether the source ``spec`` names may look at the RGB (any source but the four that do not:
+    raw, inpaint, gt and the degraded oracles; a user's plug-in is assumed to)."""
+    return spec not in ("raw", "inpaint", "gt") and not is_degraded_spec(spec)
+
+
 def split_depth_list(text: str) -> tuple[str, ...]:
     """``"raw,degraded:bias=0.02,noise=0.01,gt"`` -> ``("raw", "degraded:bias=0.02,noise=0.01", "gt")``:
     a comma-separated item of the form ``key=value`` continues the spec before it."""

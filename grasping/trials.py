@@ -27,7 +27,7 @@ import csv
 import io
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -189,6 +189,17 @@ class ExperimentRecord:
                 "grasped": list(self.grasped), "end_reason": self.end_reason, **self.counts,
                 "attempt_list": [asdict(a) | {"grasp": list(a.grasp)} for a in self.attempts],
                 **self.extra}
+
+
+def experiment_from_dict(d: dict) -> ExperimentRecord:
+    """The :class:`ExperimentRecord` that :meth:`ExperimentRecord.to_dict` wrote (a resumed run)."""
+    names = {f.name for f in fields(AttemptRecord)}
+    attempts = tuple(AttemptRecord(**{k: (tuple(v) if k == "grasp" else v) for k, v in a.items() if k in names})
+                     for a in d["attempt_list"])
+    known = {"index", "seed", "objects", "grasped", "end_reason", "attempt_list", *counts(0, 0, 0, 0),
+             *depth_figures(())}
+    return ExperimentRecord(int(d["index"]), int(d["seed"]), tuple(d["objects"]), attempts, tuple(d["grasped"]),
+                            str(d["end_reason"]), {k: v for k, v in d.items() if k not in known})
 
 
 def _rate(num: int, den: int) -> float | None:

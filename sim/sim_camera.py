@@ -44,17 +44,19 @@ class SimCamera:
         seed: base seed; capture ``n`` uses ``seed + n`` (same seed -> same frames).
         with_ground_truth: add ``depth_gt``, ``mask``, ``instance``, ``normals_cam``, ``poses_cam``
             to extras.
+        with_rgb: render the RGB; ``False`` gives a black image of the right size (for depth
+            sources that never look at it: the render is most of a capture's cost).
     """
 
     def __init__(self, world, scene, capture, T_world_cam=None, T_tcp_cam=None, seed: int = 0,
-                 with_ground_truth: bool = True):
+                 with_ground_truth: bool = True, with_rgb: bool = True):
         if (T_world_cam is None) == (T_tcp_cam is None):
             raise ValueError("give exactly one of T_world_cam (fixed) or T_tcp_cam (wrist)")
         self._world, self._scene, self._capture = world, scene, capture
         self._fixed = None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64)
         self._mount = None if T_tcp_cam is None else np.asarray(T_tcp_cam, dtype=np.float64)
         self._seed, self._count = int(seed), 0
-        self._gt = with_ground_truth
+        self._gt, self._rgb = with_ground_truth, with_rgb
 
     def T_world_cam(self) -> np.ndarray:
         """The camera pose now (fixed, or the TCP pose times the wrist mounting)."""
@@ -74,7 +76,10 @@ class SimCamera:
             raise RuntimeError("this SimCamera has no SceneCapture: it only reports its pose")
         seed = self._seed + self._count
         self._count += 1
-        view = self._capture.capture(self.current_scene(), self.T_world_cam(), seed, ground_truth=self._gt)
+        view = self._capture.capture(self.current_scene(), self.T_world_cam(), seed, rgb=self._rgb,
+                                     ground_truth=self._gt)
+        if view.rgb is None:
+            view = dataclasses.replace(view, rgb=np.zeros((*view.depth_m.shape, 3), np.uint8))
         return view.frame(self._world.time_s)
 
 

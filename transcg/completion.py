@@ -34,10 +34,13 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-#: Median of valid output depth, metres, of a table-top view; outside it the output is in other
-#: units (the same bounds as ``transcg.infer.PLAUSIBLE_MEDIAN_M``).
-PLAUSIBLE_MEDIAN_M = (0.1, 5.0)
-#: (unit, metres per unit) tried to explain an output median outside PLAUSIBLE_MEDIAN_M.
+#: Largest plausible median of valid output depth, metres, of a table-top view (the upper bound of
+#: ``transcg.infer.PLAUSIBLE_MEDIAN_M``); above it the output is in smaller units. A small median
+#: is not refused: a poor network may well return depth near 0, and that is its error, not a unit.
+MAX_MEDIAN_M = 5.0
+#: Plausible table-top medians, metres, for reading a unit off a median above MAX_MEDIAN_M.
+PLAUSIBLE_MEDIAN_M = (0.1, MAX_MEDIAN_M)
+#: (unit, metres per unit) tried to explain an output median above MAX_MEDIAN_M.
 UNIT_FACTORS = (("millimetres", 0.001), ("centimetres", 0.01), ("decimetres", 0.1))
 
 
@@ -155,8 +158,8 @@ def check_completion_output(depth, shape, name: str = "depth source") -> np.ndar
         H×W float32 metres (a float64 result is converted; nothing else is changed).
     Raises:
         CompletionOutputError: not a numpy array (a torch tensor is accepted), not floating point,
-            the wrong shape, NaN or inf, negative values, or a median that reads as millimetres,
-            centimetres or decimetres instead of metres.
+            the wrong shape, NaN or inf, negative values, or a median above 5 m (millimetres,
+            centimetres or decimetres instead of metres).
     """
     if hasattr(depth, "detach") and hasattr(depth, "numpy"):  # a torch tensor, without importing torch
         depth = depth.detach().cpu().numpy()
@@ -186,9 +189,9 @@ def _check_units(depth: np.ndarray, name: str) -> None:
         return
     median = float(np.median(valid))
     lo, hi = PLAUSIBLE_MEDIAN_M
-    if lo <= median <= hi:
+    if median <= MAX_MEDIAN_M:
         return
     readings = [unit for unit, f in UNIT_FACTORS if lo <= median * f <= hi]
     hint = f"it looks like {readings[0]}" if readings else "no unit makes it a table-top scene"
-    raise CompletionOutputError(f"depth source {name!r} returned depth with median {median:.4g}, outside the "
-                                f"{lo}-{hi} m of a table-top view; expected metres: {hint}")
+    raise CompletionOutputError(f"depth source {name!r} returned depth with median {median:.4g}, above the "
+                                f"{hi:g} m of a table-top view; expected metres: {hint}")

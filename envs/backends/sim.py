@@ -59,6 +59,9 @@ class SimBackendConfig:
         execute: the grasp execution parameters.
         drop_xyz: world position (metres) where a grasped object is carried and released, outside
             the objects' area (``None``: it vanishes at the lift); it is then taken out of the cell.
+        render_rgb: render the camera's RGB; ``False`` captures a black image instead, for depth
+            sources that never look at it (the ground truth, the degraded oracles, raw, inpaint):
+            the scene, the physics and the depth are the same, the capture several times cheaper.
         settle_s: simulated time the scene settles after each rebuild.
         lost_below_m: an object whose origin drops below this z has left the table.
     """
@@ -79,6 +82,7 @@ class SimBackendConfig:
     # 2 mm "empty" width; the simulated gripper's contacts tell whether something is held.
     execute: ExecuteConfig = field(default_factory=lambda: ExecuteConfig(min_width_m=0.0))
     drop_xyz: tuple | None = (-0.15, 0.40, 0.30)
+    render_rgb: bool = True
     settle_s: float = 0.3
     lost_below_m: float = -0.03
 
@@ -216,7 +220,7 @@ class SimBackend:
         self.rig, self.world = make_sim_rig(
             RobotWorldConfig(engine=c.engine), world_objects_from_scene(scene, self.lookup),
             camera=lambda w: SimCamera(w, scene, self.camera, T_world_cam=self.T_world_cam, seed=cam_seed,
-                                       with_ground_truth=True))
+                                       with_ground_truth=True, with_rgb=c.render_rgb))
         self.rig.arm.observer = self.arm_observer
         self.scene = scene
         self.world.step(int(round(c.settle_s / self.world.dt)))
