@@ -23,6 +23,7 @@ import numpy as np
 from grasping.degraded import DegradedDepth, is_degraded_spec, parse_degraded
 from grasping.device_protocols import Frame
 from transcg.completion import GroundTruth, needs_ground_truth, run_completion
+from transcg.plugins import is_plugin_spec, load_plugin
 
 #: The named depth sources (a degraded oracle is a spec, see the module docstring).
 DEPTH_SOURCES = ("raw", "dfnet", "gt", "inpaint")
@@ -96,8 +97,10 @@ def check_depth_spec(spec: str) -> str:
     if is_degraded_spec(spec):
         parse_degraded(spec)  # raises with the bad key
         return spec
-    raise ValueError(f"depth source must be one of {DEPTH_SOURCES} or 'degraded:key=value,...' "
-                     f"(grasping.degraded), got {spec!r}")
+    if is_plugin_spec(spec):  # a user's network (transcg.plugins); loaded by build_completion
+        return spec
+    raise ValueError(f"depth source must be one of {DEPTH_SOURCES}, 'degraded:key=value,...' "
+                     f"(grasping.degraded) or a plug-in MODULE:FACTORY (transcg.plugins), got {spec!r}")
 
 
 def spec_uses_ground_truth(spec: str) -> bool:
@@ -131,14 +134,19 @@ def split_depth_list(text: str) -> tuple[str, ...]:
     return tuple(specs)
 
 
-def build_completion(spec: str, dfnet_weights=None):
-    """The ``transcg.completion.DepthCompletion`` that ``spec`` names.
+def build_completion(spec: str, dfnet_weights=None, device: str | None = None):
+    """The ``transcg.completion.DepthCompletion`` that ``spec`` names (a plug-in is loaded and
+    checked by ``transcg.plugins.load_plugin``); ``device``: torch device of DFNet and plug-ins
+    (``None``: CUDA when available, else CPU, for DFNet; the plug-in's own default).
 
     Raises:
-        ValueError: an unknown spec. MissingWeightsError: ``dfnet`` without weights (names the
+        ValueError: an unknown spec; ``transcg.plugins.PluginError`` for a plug-in that cannot
+            load or fails its check. MissingWeightsError: ``dfnet`` without weights (names the
             training script).
     """
     check_depth_spec(spec)
+    if is_plugin_spec(spec) and not is_degraded_spec(spec):
+        return load_plugin(spec, device=device)
     if spec == "raw":
         return RawDepth()
     if spec == "inpaint":
@@ -146,11 +154,11 @@ def build_completion(spec: str, dfnet_weights=None):
     if spec == "gt":
         return GroundTruthDepth()
     if spec == "dfnet":
-        return _depth_completer(dfnet_weights)
+        return _depth_completer(dfnet_weights, device)
     return DegradedDepth(parse_degraded(spec))
 
 
-def _depth_completer(weights):
+def _depth_completer(weights, device=None):
     from transcg.infer import DepthCompleter, default_weights_path
 
     path = Path(weights) if weights is not None else default_weights_path()
@@ -160,7 +168,7 @@ def _depth_completer(weights):
             f"`python scripts/train_dfnet.py --data-root <TransCG root> --out runs/dfnet` and copy "
             f"runs/dfnet/best.safetensors to {default_weights_path()} (or pass --dfnet-weights PATH); "
             f"meanwhile use --depth inpaint, raw or gt")
-    return DepthCompleter(weights=str(path))
+    return DepthCompleter(weights=str(path), device=device)
 
 
 class FrameDepth:

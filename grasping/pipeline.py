@@ -65,6 +65,8 @@ class PipelineConfig:
         depth: one of :data:`DEPTH_SOURCES` or a degraded-oracle spec (``grasping.depth_sources``);
             detector: one of :data:`DETECTORS`.
         dfnet_weights, detector_weights: weight files (``None`` = the packaged defaults).
+        device: torch device of DFNet, the learned detector and plug-ins (``"cpu"``, ``"cuda"``;
+            ``None``: each one's default, CUDA when available for DFNet and the detector).
         num_points: cloud size handed to the planner.
         workspace_min, workspace_max: world-frame box (metres) the cloud is cut to.
         max_approach_z: largest world-z component of the approach direction (x axis); -0.5 keeps
@@ -99,6 +101,7 @@ class PipelineConfig:
     detector: str = "analytic"
     dfnet_weights: str | None = None
     detector_weights: str | None = None
+    device: str | None = None
     num_points: int = 20000
     workspace_min: tuple = (-0.3, -0.3, 0.004)
     workspace_max: tuple = (0.3, 0.3, 0.35)
@@ -124,7 +127,7 @@ class PipelineConfig:
                              f"{self.workspace_max} on every axis")
 
 
-def make_depth_source(name: str, dfnet_weights=None) -> FrameDepth:
+def make_depth_source(name: str, dfnet_weights=None, device: str | None = None) -> FrameDepth:
     """``frame (, seed) -> H×W float32 depth (metres)`` for a depth spec: one of
     :data:`DEPTH_SOURCES` or a degraded oracle (``grasping.depth_sources``), built through the
     ``transcg.completion`` protocol.
@@ -132,10 +135,10 @@ def make_depth_source(name: str, dfnet_weights=None) -> FrameDepth:
     Raises:
         MissingWeightsError: ``dfnet`` without weights (names the training script).
     """
-    return FrameDepth(build_completion(name, dfnet_weights))
+    return FrameDepth(build_completion(name, dfnet_weights, device))
 
 
-def make_planner(name: str, weights=None) -> Callable[..., GraspGroup]:
+def make_planner(name: str, weights=None, device: str | None = None) -> Callable[..., GraspGroup]:
     """``plan(points_cam (N,3), seed) -> GraspGroup`` for ``analytic`` or ``learned``."""
     if name == "analytic":
         from grasping.baseline import AntipodalPlanner
@@ -149,7 +152,7 @@ def make_planner(name: str, weights=None) -> Callable[..., GraspGroup]:
             raise MissingWeightsError(f"--detector learned needs detector weights, but {path} does "
                                       f"not exist: {DETECTOR_TRAINING_HINT}; meanwhile use "
                                       f"--detector analytic")
-        return GraspDetector.load(path).detect
+        return GraspDetector.load(path, device=device).detect
     raise ValueError(f"detector must be one of {DETECTORS}, got {name!r}")
 
 
@@ -273,8 +276,8 @@ class GraspPipeline:
 
     def __init__(self, config: PipelineConfig = PipelineConfig(), reachable=None, seed: int = 0):
         self.config = config
-        self.depth_source = make_depth_source(config.depth, config.dfnet_weights)
-        self.planner = make_planner(config.detector, config.detector_weights)
+        self.depth_source = make_depth_source(config.depth, config.dfnet_weights, config.device)
+        self.planner = make_planner(config.detector, config.detector_weights, config.device)
         self.reachable = reachable
         self.seed = int(seed)
         self.calls = 0

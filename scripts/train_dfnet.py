@@ -32,7 +32,7 @@ def _add_field(parser: argparse.ArgumentParser, f: dataclasses.Field, hints: dic
     origin, args = typing.get_origin(kind), typing.get_args(kind)
     if kind is bool:
         parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None)
-    elif kind is dict:
+    elif kind is dict or dict in args:
         parser.add_argument(flag, type=json.loads, default=None, help="JSON object")
     elif origin is tuple or tuple in (typing.get_origin(a) for a in args):
         inner = next((a for a in args if typing.get_origin(a) is tuple), kind)

@@ -339,3 +339,132 @@ def test_flop_count_matches_design_figure():
     assert flops == pytest.approx(22.3e9, rel=0.01)  # docs/architecture.md#dfnet
     ref = {"rmse": 0.02, "rel": 0.03, "mae": 0.01, "delta_1.05": 80.0, "delta_1.10": 95.0, "delta_1.25": 99.0}
     assert max_relative_metric_diff(dict(ref, mae=0.0101), ref) == pytest.approx(0.01)
+
+
+# --- GatedHeightDFNet: the DFNet backbone with a transparency gate and a height target -----------------------
+
+from transcg.gated_height import GatedHeightConfig, GatedHeightDFNet  # noqa: E402
+from transcg.loss import mask_bce  # noqa: E402
+
+SMALL = {"hidden": 16, "num_layers": 2, "growth": 4}
+
+
+def _table_scene(b=2, h=48, w=64, f=60.0):
+    """Depth (B, H, W) of a table seen from 60° elevation, 0.6 m away, with holes; intrinsics (B, 4)."""
+    normal = torch.tensor([0.0, np.sin(np.radians(60.0)), np.cos(np.radians(60.0))], dtype=torch.float32)
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    rays = torch.stack([(u - w / 2) / f, (v - h / 2) / f, torch.ones_like(u)])
+    depth = (0.6 / (normal[:, None, None] * rays).sum(0)).expand(b, h, w).clone()
+    depth[:, ::6, ::5] = 0.0
+    return depth, torch.tensor([[f, f, w / 2, h / 2]]).expand(b, 4), normal, rays
+
+
+def _set_output(net, value_bias, gate_bias=None):
+    conv = net.backbone.head[-1]
+    with torch.no_grad():
+        conv.weight.zero_()
+        conv.bias[0] = value_bias
+        if gate_bias is not None:
+            conv.bias[1] = gate_bias
+
+
+def test_untrained_gated_network_keeps_the_sensor_depth():
+    depth, intr, _, _ = _table_scene()
+    rgb = torch.rand(2, 3, 48, 64)
+    base = fill_missing_depth(depth[:, None])[:, 0]
+    residual = GatedHeightDFNet(GatedHeightConfig(**SMALL, target="residual")).eval()
+    with torch.no_grad():
+        torch.testing.assert_close(residual(rgb, depth), base, atol=1e-6, rtol=0)
+        parts = GatedHeightDFNet(GatedHeightConfig(**SMALL)).eval()(rgb, depth, intr, return_parts=True)
+    gate = torch.sigmoid(parts["mask_logit"])
+    assert torch.allclose(gate, torch.full_like(gate, 1 / (1 + np.exp(3.0))))  # gate_bias −3: m ≈ 0.047
+    assert parts["plane_ok"].all() and not parts["fallback"].any()
+
+
+def test_height_target_puts_the_depth_on_the_raised_plane():
+    """With the gate open and a constant 0.1 m height, every pixel's depth is where its ray meets
+    the table raised by 0.1 m: z = (d − h) / (n·r)."""
+    depth, intr, normal, rays = _table_scene()
+    net = GatedHeightDFNet(GatedHeightConfig(**SMALL, h_max_m=0.3)).eval()
+    _set_output(net, value_bias=float(np.log(1 / 2)), gate_bias=30.0)  # sigmoid = 1/3: h = 0.1 m
+    with torch.no_grad():
+        parts = net(torch.rand(2, 3, 48, 64), depth, intr, return_parts=True)
+    expected = (0.6 - 0.1) / (normal[:, None, None] * rays).sum(0)
+    torch.testing.assert_close(parts["height"], torch.full_like(depth, 0.1), atol=1e-6, rtol=0)
+    torch.testing.assert_close(parts["depth"], expected.expand_as(depth), atol=2e-4, rtol=0)
+    # a plane given by the caller (the dataset's) replaces the fit
+    plane = (torch.cat([normal, torch.tensor([0.5])]).expand(2, 4), torch.tensor([True, False]))
+    with torch.no_grad():
+        given = net(torch.rand(2, 3, 48, 64), depth, intr, plane=plane, return_parts=True)
+    torch.testing.assert_close(given["depth"][0], ((0.5 - 0.1) / (normal[:, None, None] * rays).sum(0)), atol=2e-4, rtol=0)
+    torch.testing.assert_close(given["depth"][1], given["base"][1])  # its fit failed: the sensor's depth
+
+
+def test_a_failed_plane_fit_falls_back_to_the_sensor_depth_without_nan():
+    net = GatedHeightDFNet(GatedHeightConfig(**SMALL)).eval()
+    _set_output(net, value_bias=0.0, gate_bias=30.0)
+    depth = torch.rand(1, 48, 64) + 0.4  # no plane in it
+    depth[0, :4] = 0.0
+    with torch.no_grad():
+        parts = net(torch.rand(1, 3, 48, 64), depth, return_parts=True)  # default intrinsics
+    assert not parts["plane_ok"].any() and parts["fallback"].all()
+    torch.testing.assert_close(parts["depth"], parts["base"])
+    assert torch.isfinite(parts["depth"]).all()
+
+
+def test_gated_weights_round_trip_through_load_dfnet_and_the_inference_path(tmp_path):
+    from transcg.infer import DepthCompleter
+
+    torch.manual_seed(0)
+    net = GatedHeightDFNet(GatedHeightConfig(**SMALL, h_max_m=0.25))
+    with torch.no_grad():
+        net.backbone.head[-1].weight.normal_(0, 0.05)  # a non-trivial output
+    net.eval()
+    save_weights(net, tmp_path / "g.safetensors", metadata={"epoch": 3})
+    weights_config_path(tmp_path / "g.safetensors").unlink()  # the header alone says what it is
+    loaded = load_dfnet(tmp_path / "g.safetensors")
+    assert isinstance(loaded, GatedHeightDFNet) and loaded.settings == net.settings
+    depth, intr, _, _ = _table_scene(1)
+    rgb = torch.rand(1, 3, 48, 64)
+    with torch.no_grad():
+        expected = net(rgb, depth, intr)
+        torch.testing.assert_close(loaded(rgb, depth, intr), expected)
+        fast = build_inference_model(loaded, "auto")
+        torch.testing.assert_close(fast(rgb, depth, intr), expected, atol=1e-4, rtol=0)
+    completer = DepthCompleter(tmp_path / "g.safetensors", device="cpu", image_size=(64, 48))
+    assert completer.precision == "fp32"
+    out = completer.complete((rgb[0].permute(1, 2, 0).numpy() * 255).astype(np.uint8), depth[0].numpy())
+    assert out.shape == (48, 64) and np.isfinite(out).all() and (out > 0).all()
+
+
+def test_dfnet_weights_start_the_backbone_but_its_last_convolution():
+    dfnet = DFNet(**SMALL)
+    net = GatedHeightDFNet(GatedHeightConfig(**SMALL))
+    net.load_backbone(dfnet)
+    mine, theirs = net.backbone.state_dict(), dfnet.state_dict()
+    for key in theirs:
+        if not key.startswith("head.1."):
+            torch.testing.assert_close(mine[key], theirs[key], atol=0, rtol=0)
+    assert mine["head.1.weight"].shape == (2, 16, 1, 1) and mine["head.1.weight"].abs().max() == 0
+    with pytest.raises(ValueError, match="does not fit"):
+        net.load_backbone(DFNet(hidden=8, num_layers=2, growth=4))
+    with pytest.raises(ValueError, match="target"):
+        GatedHeightConfig(target="disparity")
+    with pytest.raises(ValueError, match="unknown"):
+        GatedHeightConfig.from_dict({"gated": True})
+
+
+def test_gate_bce_trains_the_gate_towards_the_mask():
+    batch = _batch(b=1, h=48, w=64)
+    mask = torch.zeros(1, 48, 64, dtype=torch.bool)
+    mask[:, 10:30, 20:40] = True
+    batch["depth_gt_mask"] = mask
+    logit = torch.zeros(1, 48, 64, requires_grad=True)
+    loss = DFNetLoss(LossConfig(beta=0.0, mask_bce_weight=0.5))
+    total, parts = loss({"depth": batch["depth_gt"].clone(), "mask_logit": logit}, batch)
+    assert parts["loss_mask"] == pytest.approx(np.log(2.0), rel=1e-5)  # sigmoid(0) = 1/2 everywhere
+    assert total.item() == pytest.approx(0.5 * np.log(2.0), rel=1e-5)
+    total.backward()
+    assert (logit.grad[mask] < 0).all() and (logit.grad[~mask] > 0).all()
+    assert mask_bce(torch.where(mask, 20.0, -20.0), mask).item() < 1e-6
+    assert "loss_mask" not in DFNetLoss(LossConfig(beta=0.0))({"depth": batch["depth_gt"], "mask_logit": logit}, batch)[1]

@@ -316,3 +316,45 @@ def test_extra_data_roots_join_training_and_validation(tiny_root, tmp_path):
     assert row["eval_num_images"] == len(val_set)
     with pytest.raises(ValueError, match="different folders"):
         _config(tiny_root, tmp_path / "x", extra_data_roots=(str(tiny_root),))
+
+
+def test_gated_height_variant_trains_resumes_and_loads(tiny_root, tmp_path):
+    from transcg.gated_height import GatedHeightDFNet
+
+    config = _config(tiny_root, tmp_path / "v", variant={"target": "height", "h_max_m": 0.2},
+                     mask_bce_weight=0.1, crop_size=(32, 32), loss_region="all", epochs=1)
+    row = train(config)
+    assert row["train_loss_mask"] > 0 and np.isfinite(row["eval_rmse"])
+    net = load_dfnet(tmp_path / "v" / "best.safetensors")
+    assert isinstance(net, GatedHeightDFNet) and net.settings.hidden == 16 and net.settings.h_max_m == 0.2
+    train(dataclasses.replace(config, epochs=2))  # resumes from epoch 0's checkpoint
+    assert [r["epoch"] for r in read_log(tmp_path / "v")] == [0, 1]
+    with pytest.raises(ValueError, match="target"):
+        _config(tiny_root, tmp_path / "x", variant={"target": "disparity"})
+
+
+def test_dfnet_weights_start_a_variant_run(tiny_root, tmp_path):
+    train(_config(tiny_root, tmp_path / "direct", epochs=1))
+    direct = load_dfnet(tmp_path / "direct" / "last.safetensors").state_dict()
+    train(_config(tiny_root, tmp_path / "gated", epochs=1, lr=1e-12, max_steps_per_epoch=1,
+                  init_weights=str(tmp_path / "direct" / "last.safetensors"), variant={"target": "residual"}))
+    after = load_dfnet(tmp_path / "gated" / "last.safetensors").backbone.state_dict()
+    conv = next(k for k in direct if k.endswith("0.weight") and not k.startswith("head"))
+    torch.testing.assert_close(after[conv], direct[conv], atol=1e-6, rtol=0)
+    assert after["head.1.weight"].shape[0] == 2  # prediction and gate
+
+
+def test_samples_carry_the_table_plane_of_the_whole_image_and_crops_follow_the_mask(tiny_root):
+    from transcg.training_data import TransCGDataset
+
+    kw = dict(cameras=(1,), image_size=SIZE, with_plane=True)
+    whole, cropped = TransCGDataset(tiny_root, "train", **kw), TransCGDataset(tiny_root, "train", crop_size=(32, 32),
+                                                                               mask_crop_prob=1.0, **kw)
+    for i in range(len(whole)):
+        a, b = whole[i], cropped[i]
+        assert a["plane"].shape == (4,) and a["plane_ok"].dtype == torch.bool
+        torch.testing.assert_close(a["plane"], b["plane"])  # fitted before the crop
+        assert b["depth_gt_mask"][16, 16] or b["depth_gt_mask"].any()  # centred on the glass (clamped at borders)
+    assert "plane" not in TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE)[0]
+    with pytest.raises(ValueError, match="mask_crop_prob"):
+        TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE, mask_crop_prob=1.5)

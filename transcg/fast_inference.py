@@ -178,6 +178,8 @@ def build_inference_model(
     only when there is one. The module's ``dtype`` is float32 or bfloat16.
     """
     device = torch.device(device)
+    if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant around DFNet (transcg.gated_height)
+        return model.inference_model(device)
     if int8_calibration is None and precision == "auto" and resolve_conv_path(precision, device, compile) == "int8":
         int8_calibration = find_calibration(model)
     path = resolve_conv_path(precision, device, compile, int8_calibrated=int8_calibration is not None)

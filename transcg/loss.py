@@ -85,6 +85,10 @@ class LossConfig:
     mask_weight: float = 1.0
     #: Where "huber" turns from squared to linear, metres.
     huber_delta: float = 0.05
+    #: Weight of the transparency gate's BCE against the dataset's mask (a network with a gate,
+    #: :class:`transcg.gated_height.GatedHeightDFNet`; 0: no such term). The depth term is
+    #: metres² (1e-3 at 3 cm), the BCE ~0.1–0.7 nats, so 0.01 already lets the mask lead early on.
+    mask_bce_weight: float = 0.0
 
     def __post_init__(self):
         if not self.beta >= 0:
@@ -95,22 +99,29 @@ class LossConfig:
             raise ValueError(f"LossConfig.mask_weight must be > 0, got {self.mask_weight}")
         if not self.huber_delta > 0:
             raise ValueError(f"LossConfig.huber_delta must be > 0 m, got {self.huber_delta}")
+        if not self.mask_bce_weight >= 0:
+            raise ValueError(f"LossConfig.mask_bce_weight must be >= 0, got {self.mask_bce_weight}")
 
 
 class DFNetLoss(torch.nn.Module):
     """L = L_d + β·L_s on a batch from :class:`transcg.training_data.TransCGDataset`.
 
-    ``forward(pred, batch)``: pred (B, H, W) metres; batch holds ``depth_gt`` (B, H, W),
-    ``loss_mask`` (B, H, W) bool, ``depth_gt_mask`` (B, H, W) bool (the transparent mask, read
-    when ``mask_weight`` is not 1) and ``fx, fy, cx, cy`` (B,). Returns ``(loss, parts)`` where
-    parts is ``{"loss": .., "loss_depth": .., "loss_normal": ..}`` as detached floats.
+    ``forward(pred, batch)``: pred (B, H, W) metres, or a network's parts dict (``depth`` (B, H, W)
+    metres and ``mask_logit`` (B, H, W) or None, :class:`transcg.gated_height.GatedHeightDFNet`);
+    batch holds ``depth_gt`` (B, H, W), ``loss_mask`` (B, H, W) bool, ``depth_gt_mask`` (B, H, W)
+    bool (the transparent mask, read when ``mask_weight`` is not 1 and for the gate's BCE) and
+    ``fx, fy, cx, cy`` (B,). Returns ``(loss, parts)`` where parts is ``{"loss": ..,
+    "loss_depth": .., "loss_normal": ..}`` (and ``"loss_mask"`` with a gate and
+    ``mask_bce_weight`` > 0) as detached floats.
     """
 
     def __init__(self, config: LossConfig = LossConfig()):
         super().__init__()
         self.config = config
 
-    def forward(self, pred: torch.Tensor, batch: dict) -> tuple[torch.Tensor, dict]:
+    def forward(self, pred, batch: dict) -> tuple[torch.Tensor, dict]:
+        logit = pred.get("mask_logit") if isinstance(pred, dict) else None
+        pred = pred["depth"] if isinstance(pred, dict) else pred
         gt, mask = batch["depth_gt"], batch["loss_mask"].bool()
         weight = None
         if self.config.mask_weight != 1.0:
@@ -121,5 +132,16 @@ class DFNetLoss(torch.nn.Module):
         else:
             l_s = torch.zeros((), dtype=pred.dtype, device=pred.device)
         loss = l_d + self.config.beta * l_s
-        parts = {"loss": loss.item(), "loss_depth": l_d.item(), "loss_normal": l_s.item()}
-        return loss, parts
+        parts = {"loss_depth": l_d.item(), "loss_normal": l_s.item()}
+        if logit is not None and self.config.mask_bce_weight > 0:
+            l_m = mask_bce(logit, batch["depth_gt_mask"])
+            loss = loss + self.config.mask_bce_weight * l_m
+            parts["loss_mask"] = l_m.item()
+        return loss, {"loss": loss.item(), **parts}
+
+
+def mask_bce(logit: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy (nats) of gate logits (B, H, W) against the transparent mask (B, H, W)
+    bool, averaged per image over every pixel, then over the images."""
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logit.float(), mask.float(), reduction="none")
+    return _masked_image_mean(bce, torch.ones_like(mask, dtype=torch.bool))

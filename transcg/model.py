@@ -234,7 +234,7 @@ def weights_config_path(weights_path) -> Path:
 HEADER_CONFIG_KEY = "config"
 
 
-def save_weights(model: DFNet, path, metadata: dict | None = None) -> None:
+def save_weights(model: nn.Module, path, metadata: dict | None = None) -> None:
     """Write ``model``'s state dict as safetensors at ``path`` and its config JSON beside it.
 
     The config (``{"model", "model_config", "metadata"}``; ``metadata`` JSON-serialisable) also goes
@@ -246,10 +246,11 @@ def save_weights(model: DFNet, path, metadata: dict | None = None) -> None:
     from safetensors.torch import save_file
 
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    config = {"model": "DFNet", "model_config": model.config, "metadata": metadata or {}}
+    name = getattr(model, "model_name", "DFNet")  # a variant around DFNet names itself (transcg.gated_height)
+    config = {"model": name, "model_config": model.config, "metadata": metadata or {}}
     text = json.dumps(config, indent=2, sort_keys=True)
     with atomic_path(path) as tmp:
-        save_file(state, str(tmp), metadata={"format": "pt", "model": "DFNet", HEADER_CONFIG_KEY: text})
+        save_file(state, str(tmp), metadata={"format": "pt", "model": name, HEADER_CONFIG_KEY: text})
     atomic_write_text(weights_config_path(path), text)
 
 
@@ -288,22 +289,25 @@ def weights_config(path, header: dict | None = None) -> dict:
     return {**own, "metadata": {**(own.get("metadata") or {}), **(side.get("metadata") or {})}}
 
 
-def load_dfnet(path, device: str = "cpu") -> DFNet:
+def load_dfnet(path, device: str = "cpu") -> nn.Module:
     """Build a DFNet from a safetensors file written by :func:`save_weights` (eval mode).
 
     The model config comes from :func:`weights_config` (the file's header, else the JSON beside it,
-    else the defaults). Raises FileNotFoundError for a missing file and WeightsFileError (a
+    else the defaults). Weights saved from :class:`transcg.gated_height.GatedHeightDFNet` (config
+    ``"model": "GatedHeightDFNet"``) build that network, so every caller of this function runs them.
+    Raises FileNotFoundError for a missing file and WeightsFileError (a
     ValueError) naming the path for a file that is not safetensors, a config that cannot be read or
     disagrees with the other, or weights that do not fit the config (another network).
     """
     path = Path(path)
     state, header = read_safetensors(path)
     cfg_path = weights_config_path(path)
-    model_config = weights_config(path, header).get("model_config", {})
+    config = weights_config(path, header)
+    model_config = config.get("model_config", {})
     try:
-        model = DFNet(**model_config)
-    except TypeError as err:
-        raise WeightsFileError(f"{path}: model_config does not describe a DFNet: {err}") from None
+        model = _build(config.get("model", "DFNet"), model_config)
+    except (TypeError, ValueError) as err:
+        raise WeightsFileError(f"{path}: model_config does not describe a {config.get('model', 'DFNet')}: {err}") from None
     own = model.state_dict()
     wrong = [f"{k}: file {tuple(v.shape)}, DFNet{model_config or ''} {tuple(own[k].shape)}"
              for k, v in state.items() if k in own and tuple(v.shape) != tuple(own[k].shape)]
@@ -318,3 +322,14 @@ def load_dfnet(path, device: str = "cpu") -> DFNet:
             f"missing {sorted(missing)[:5]}, unexpected {sorted(unexpected)[:5]}"
         )
     return model.to(device).eval()
+
+
+def _build(name: str, model_config: dict) -> nn.Module:
+    """The untrained network a weights config names: DFNet, or a variant built around it."""
+    if name == "GatedHeightDFNet":
+        from transcg.gated_height import GatedHeightConfig, GatedHeightDFNet  # it imports this module
+
+        return GatedHeightDFNet(GatedHeightConfig.from_dict(model_config))
+    if name != "DFNet":
+        raise ValueError(f"unknown model {name!r}")
+    return DFNet(**model_config)

@@ -40,7 +40,8 @@ from torch.utils.data import DataLoader, DistributedSampler, Subset
 
 from transcg.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from transcg.cpu import resolve_precision
-from transcg.training_data import DatasetUnion, TransCGDataset, check_loss_region
+from transcg.gated_height import GatedHeightConfig, GatedHeightDFNet
+from transcg.training_data import MASK_CROP_PROB, DatasetUnion, TransCGDataset, check_loss_region
 from transcg.loss import DFNetLoss, LossConfig
 from transcg.metrics import MetricAccumulator
 from transcg.io import atomic_write_text
@@ -100,7 +101,15 @@ class TrainConfig:
     init: str = "default"
     #: A weights file (``save_weights`` format) to start from instead of ``init``: a longer schedule
     #: or a fine-tune after a finished run. A checkpoint in ``out_dir`` (resuming) takes precedence.
+    #: For a ``variant`` run, DFNet weights start every backbone layer but the last convolution.
     init_weights: str | None = None
+    #: Train :class:`transcg.gated_height.GatedHeightDFNet` with these ``GatedHeightConfig`` fields
+    #: (e.g. ``{"target": "height", "gate": true}``) instead of ``model``'s DFNet; None: DFNet.
+    variant: dict | None = None
+    #: Weight of the gate's BCE against the transparent mask (``LossConfig.mask_bce_weight``).
+    mask_bce_weight: float = 0.0
+    #: Share of the training crops centred on a transparent pixel (``crop_size`` only).
+    mask_crop_prob: float = MASK_CROP_PROB
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "eval_every"):
@@ -120,6 +129,10 @@ class TrainConfig:
         check_loss_region(self.loss_region)
         if self.init not in INITS:
             raise ValueError(f"TrainConfig.init must be one of {INITS}, got {self.init!r}")
+        if self.variant is not None:
+            self.variant_config()  # validates it
+        if not 0.0 <= self.mask_crop_prob <= 1.0:
+            raise ValueError(f"TrainConfig.mask_crop_prob must be a probability, got {self.mask_crop_prob}")
         if self.eval_split == "val" and self.val_fraction <= 0:
             raise ValueError("TrainConfig.eval_split='val' needs val_fraction > 0")
         roots = [Path(r).resolve() for r in (self.data_root, *self.extra_data_roots)]
@@ -130,7 +143,21 @@ class TrainConfig:
     def loss_config(self) -> LossConfig:
         """The loss settings of this run."""
         return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight,
-                          huber_delta=self.huber_delta)
+                          huber_delta=self.huber_delta, mask_bce_weight=self.mask_bce_weight)
+
+    def variant_config(self) -> GatedHeightConfig | None:
+        """The variant network's config (``model``'s size unless ``variant`` sets it), or None for DFNet."""
+        if self.variant is None:
+            return None
+        if not isinstance(self.variant, dict):
+            raise ValueError(f"TrainConfig.variant must be a JSON object of GatedHeightConfig fields, got {self.variant!r}")
+        size = {k: v for k, v in self.model.items() if k in ("hidden", "num_layers", "growth")}
+        return GatedHeightConfig.from_dict({**size, **self.variant})
+
+    def needs_plane(self) -> bool:
+        """Whether the samples must carry the table plane (a height target)."""
+        variant = self.variant_config()
+        return variant is not None and variant.target == "height"
 
     @classmethod
     def from_dict(cls, values: dict) -> "TrainConfig":
@@ -166,12 +193,14 @@ def _datasets(config: TrainConfig):
     without an evaluation split."""
     common = dict(cameras=config.cameras, scene_types=config.scene_types, image_size=config.image_size,
                   depth_min=config.depth_min, depth_max=config.depth_max, seed=config.seed,
-                  val_fraction=config.val_fraction, loss_region=config.loss_region)
+                  val_fraction=config.val_fraction, loss_region=config.loss_region,
+                  with_plane=config.needs_plane())
     roots = (config.data_root, *config.extra_data_roots)
     caches = [config.cache_dir] + [None if config.cache_dir is None else str(Path(config.cache_dir) / Path(r).name)
                                    for r in config.extra_data_roots]
     train = DatasetUnion([TransCGDataset(root, split="train", augment=None if config.augment else False,
-                                         crop_size=config.crop_size, cache_dir=cache, **common)
+                                         crop_size=config.crop_size, cache_dir=cache,
+                                         mask_crop_prob=config.mask_crop_prob, **common)
                           for root, cache in zip(roots, caches)])
     if len(train) == 0:
         raise ValueError(f"{', '.join(roots)}: the train split has no samples")
@@ -208,11 +237,13 @@ class StepRunner:
         """Move ``model``'s parameters to the chosen memory format (in place)."""
         return model.to(memory_format=self.memory_format)
 
-    def forward(self, net, batch: dict) -> torch.Tensor:
-        """Predicted depth (B, H, W) float32 metres."""
+    def forward(self, net, batch: dict):
+        """Predicted depth (B, H, W) float32 metres; a variant network's parts dict
+        (:class:`transcg.gated_height.GatedHeightDFNet`, ``return_parts``), which the loss reads."""
         rgb = batch["rgb"].contiguous(memory_format=self.memory_format)
         with torch.autocast(self.device_type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
-            return net(rgb, batch["depth"]).float()
+            out = net(rgb, batch["depth"], **model_inputs(net, batch, parts=True))
+        return out if isinstance(out, dict) else out.float()
 
     def step(self, net, batch: dict, loss_fn, optimizer) -> dict:
         """One optimiser step on ``batch``; returns the loss parts (floats)."""
@@ -221,6 +252,18 @@ class StepRunner:
         loss.backward()
         optimizer.step()
         return parts
+
+
+def model_inputs(net, batch: dict, parts: bool = False) -> dict:
+    """The keyword inputs a variant network takes from a batch (intrinsics, the table plane,
+    ``return_parts``); {} for DFNet."""
+    model = net.module if isinstance(net, torch.nn.parallel.DistributedDataParallel) else net
+    if not isinstance(model, GatedHeightDFNet):
+        return {}
+    kwargs = {"intrinsics": torch.stack([batch[k] for k in ("fx", "fy", "cx", "cy")], dim=1)}
+    if "plane" in batch:
+        kwargs["plane"] = (batch["plane"], batch["plane_ok"])
+    return {**kwargs, "return_parts": True} if parts else kwargs
 
 
 def _train_epoch(model, loader, loss_fn, optimizer, device, config, rank, epoch, step_hook, runner) -> dict:
@@ -260,7 +303,7 @@ def evaluate(model, dataset, device, batch_size: int = 8, rank: int = 0, world: 
     acc = MetricAccumulator()
     for batch in DataLoader(shard, batch_size=batch_size, num_workers=num_workers):
         batch = _to_device(batch, device)
-        pred = model(batch["rgb"], batch["depth"])
+        pred = model(batch["rgb"], batch["depth"], **model_inputs(model, batch))
         acc.update(pred.float(), batch["depth_gt"], batch["initial_loss_mask"])
     if world > 1:
         packed = acc.merge_sums().to(device)
@@ -359,8 +402,11 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     return row
 
 
-def _initial_model(config: TrainConfig) -> DFNet:
-    """DFNet built from ``config.model`` with ``config.init``, or loaded from ``config.init_weights``."""
+def _initial_model(config: TrainConfig) -> torch.nn.Module:
+    """DFNet built from ``config.model`` with ``config.init``, or loaded from ``config.init_weights``;
+    the variant network when ``config.variant`` is set."""
+    if config.variant is not None:
+        return _initial_variant(config)
     if config.init_weights is None:
         return DFNet(**config.model, init=config.init)
     model = load_dfnet(config.init_weights).train()
@@ -374,6 +420,22 @@ def _initial_model(config: TrainConfig) -> DFNet:
         return wanted.train()
     raise ValueError(f"init_weights {config.init_weights} holds DFNet{model.config}, "
                      f"but TrainConfig.model is {config.model}")
+
+
+def _initial_variant(config: TrainConfig) -> GatedHeightDFNet:
+    """The variant of ``config.variant``: new, or its backbone from DFNet ``init_weights``, or those
+    weights themselves when they are the same variant's."""
+    wanted = GatedHeightDFNet(config.variant_config())
+    if config.init_weights is None:
+        return wanted
+    start = load_dfnet(config.init_weights)
+    if isinstance(start, GatedHeightDFNet):
+        if start.config != wanted.config:
+            raise ValueError(f"init_weights {config.init_weights} holds GatedHeightDFNet{start.config}, "
+                             f"but TrainConfig.variant gives {wanted.config}")
+        return start.train()
+    wanted.load_backbone(start)
+    return wanted.train()
 
 
 def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn, optimizer, scheduler,

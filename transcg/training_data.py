@@ -31,6 +31,7 @@ from torch.utils.data import ConcatDataset, Dataset
 from transcg.layout import native_image_size, read_intrinsics, read_metadata, read_sample, sample_index
 from transcg.geometry import scale_intrinsics
 from transcg.io import atomic_path
+from transcg.table_plane import fit_table_plane
 
 #: Splits a :class:`TransCGDataset` serves ("val" is carved out of the dataset's train scenes).
 DATA_SPLITS = ("train", "val", "test")
@@ -175,15 +176,16 @@ def validation_scenes(root, fraction: float, seed: int = 0) -> list[int]:
     return held or [min(train, key=draws.get)]
 
 
-def random_crop(maps: dict, K: np.ndarray, size: tuple[int, int], rng: np.random.Generator) -> tuple[dict, np.ndarray]:
+def random_crop(maps: dict, K: np.ndarray, size: tuple[int, int], rng: np.random.Generator,
+                mask_prob: float = MASK_CROP_PROB) -> tuple[dict, np.ndarray]:
     """A (width, height) window of every map; centred on a random mask pixel with probability
-    :data:`MASK_CROP_PROB` (uniform otherwise); the principal point moves with the window."""
+    ``mask_prob`` (uniform otherwise); the principal point moves with the window."""
     h, w = maps["depth"].shape
     cw, ch = size
     if cw > w or ch > h:
         raise ValueError(f"crop {cw}×{ch} is larger than the image {w}×{h}")
     ys, xs = np.nonzero(maps["mask"])
-    if len(ys) and rng.random() < MASK_CROP_PROB:
+    if len(ys) and rng.random() < mask_prob:
         k = rng.integers(len(ys))
         x0, y0 = int(xs[k]) - cw // 2, int(ys[k]) - ch // 2
     else:
@@ -214,18 +216,23 @@ class TransCGDataset(Dataset):
         cache_dir: folder of decoded, resized samples (filled on first use or by
             :meth:`prepare_cache`); None reads the PNGs every time.
         loss_region: the pixels of ``loss_mask``, one of :data:`LOSS_REGIONS`.
+        mask_crop_prob: share of the crops centred on a transparent pixel (the rest uniform).
+        with_plane: also return the table plane fitted to the (augmented, range-clipped) raw depth
+            of the whole image before the crop (:func:`transcg.table_plane.fit_table_plane`), as
+            ``plane`` (4,) float32 ``[n, d]`` and ``plane_ok`` () bool, for a height target.
 
     Each item is a dict of tensors: ``rgb`` (3, H, W) float32 in [0, 1]; ``depth``, ``depth_gt``
     (H, W) float32 metres (0 = invalid); ``depth_gt_mask`` (H, W) bool transparent mask;
     ``scene_mask`` () bool, True for cluttered scenes; ``zero_mask`` (H, W) bool valid ground truth;
     ``initial_loss_mask`` = mask ∩ valid; ``loss_mask`` (the loss's pixels); ``fx, fy, cx, cy``
-    () float32 intrinsics at the working size.
+    () float32 intrinsics at the working size (of the crop); ``plane``, ``plane_ok`` with ``with_plane``.
     """
 
     def __init__(self, root, split: str = "train", cameras=(1, 2), scene_types=None,
                  image_size: tuple[int, int] = (320, 240), depth_min: float = 0.3, depth_max: float = 1.5,
                  augment: Augmentation | bool | None = None, seed: int = 0, val_fraction: float = 0.0,
-                 crop_size: tuple[int, int] | None = None, cache_dir=None, loss_region: str = "official"):
+                 crop_size: tuple[int, int] | None = None, cache_dir=None, loss_region: str = "official",
+                 mask_crop_prob: float = MASK_CROP_PROB, with_plane: bool = False):
         if split not in DATA_SPLITS:
             raise ValueError(f"split must be one of {DATA_SPLITS}, got {split!r}")
         if not 0 <= depth_min < depth_max:
@@ -235,7 +242,10 @@ class TransCGDataset(Dataset):
         if split == "val" and val_fraction <= 0:
             raise ValueError("split='val' needs val_fraction > 0")
         check_loss_region(loss_region)
+        if not 0.0 <= mask_crop_prob <= 1.0:
+            raise ValueError(f"mask_crop_prob must be a probability, got {mask_crop_prob}")
         self.root, self.split, self.loss_region = root, split, loss_region
+        self.mask_crop_prob, self.with_plane = float(mask_crop_prob), bool(with_plane)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.depth_min, self.depth_max = float(depth_min), float(depth_max)
         self.crop_size = None if crop_size is None else (int(crop_size[0]), int(crop_size[1]))
@@ -263,10 +273,20 @@ class TransCGDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, i])
         if self.augmentation is not None:
             maps, K = augment(maps, K, rng, self.augmentation)
-        if self.crop_size is not None:
-            maps, K = random_crop(maps, K, self.crop_size, rng)
-        return to_sample_dict(maps["rgb"], maps["depth"], maps["depth_gt"], maps["mask"], K,
-                              scene_type == "cluttered", self.depth_min, self.depth_max, self.loss_region)
+        plane = self._plane(maps["depth"], K) if self.with_plane else None
+        if self.crop_size is not None:  # the plane is in the camera frame: a crop leaves it as it is
+            maps, K = random_crop(maps, K, self.crop_size, rng, self.mask_crop_prob)
+        sample = to_sample_dict(maps["rgb"], maps["depth"], maps["depth_gt"], maps["mask"], K,
+                                scene_type == "cluttered", self.depth_min, self.depth_max, self.loss_region)
+        if plane is not None:
+            sample["plane"] = torch.from_numpy(plane.as_array())
+            sample["plane_ok"] = torch.tensor(plane.ok)
+        return sample
+
+    def _plane(self, depth: np.ndarray, K: np.ndarray):
+        """The table plane of the network's input depth (range-clipped, as ``to_sample_dict`` does)."""
+        clipped = np.where((depth >= self.depth_min) & (depth <= self.depth_max), depth, 0.0)
+        return fit_table_plane(clipped, K)
 
     def _maps(self, i: int) -> dict:
         """Sample ``i``'s rgb, depth, depth_gt and mask at the working size (from the cache if set)."""
