@@ -66,12 +66,15 @@ class TrialsOptions:
     drop_xyz: tuple | None = None
     home_joints: tuple | None = None
     tracker_pose: tuple | None = None
+    on_plugin_error: str = "continue"  # a plug-in's failure: record it and go on, or "stop" that source's run
+    device: str | None = None  # torch device of DFNet, the learned detector and plug-ins (None: their defaults)
     skip_rgb: bool = False  # sim: capture a black RGB (only where no depth source looks at it, no strips)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.experiments < 1:
             raise ValueError(f"experiments must be >= 1, got {self.experiments}")
+        self.trial_config()  # raises for a bad max_failures or on_plugin_error
         if not self.depths:
             raise ValueError("depths must name at least one depth source")
         for spec in self.depths:
@@ -95,6 +98,10 @@ class TrialsOptions:
             value = getattr(self, name)
             if value is not None and len(value) != n:
                 raise ValueError(f"--{name.replace('_', '-')} needs {n} numbers, got {len(value)}")
+
+    def trial_config(self) -> TrialConfig:
+        """The protocol's parameters."""
+        return TrialConfig(self.max_failures, on_plugin_error=self.on_plugin_error)
 
     def experiment_seeds(self) -> list[int]:
         """One scene seed per experiment, the same for every depth source; experiment i's seed
@@ -137,7 +144,8 @@ def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,
         # built once per depth source (weights loaded once), before the backend moves anything: a
         # missing weights file fails here
         pipelines = {d: GraspPipeline(PipelineConfig(depth=d, detector=opts.detector, dfnet_weights=opts.dfnet_weights,
-                                                     detector_weights=opts.detector_weights)) for d in opts.depths}
+                                                     detector_weights=opts.detector_weights, device=opts.device))
+                     for d in opts.depths}
         if backend is not None:
             return {d: _run_one(opts, backend, p, progress, prompt, rec) for d, p in pipelines.items()}
         with make_trials_backend(opts) as own:  # the real backend stops the arm if anything raises
@@ -166,10 +174,12 @@ def _run_one(opts, backend, pipeline: GraspPipeline, progress: bool, prompt, rec
             pipeline.reseed(seed)
             if recorder is not None:
                 recorder.start_experiment(index, seed)
-            records.append(run_experiment(backend, pipeline, index, seed, TrialConfig(opts.max_failures),
+            records.append(run_experiment(backend, pipeline, index, seed, opts.trial_config(),
                                           on_attempt, extra=_describe(backend),
                                           on_plan=None if recorder is None else recorder.on_plan))
             bar.set_postfix(experiments=len(records))
+            if records[-1].end_reason == "plugin_error":  # --on-plugin-error stop: this source's run ends here
+                break
     finally:
         bar.close()
         if recorder is not None:
@@ -187,7 +197,7 @@ def _attempt_hook(bar, opts: TrialsOptions, label: str, pipeline: GraspPipeline,
         bar.set_postfix(kind=record.kind)
         if recorder is not None:
             recorder.on_attempt(record, frame)
-        if opts.strip_dir is not None:
+        if opts.strip_dir is not None and record.grasp:  # a plugin_error attempt has no grasp to draw
             name = f"{label.replace('/', '-')}_exp{record.experiment + 1:02d}_att{record.attempt:02d}_{record.kind}.png"
             save_attempt_strip(Path(opts.strip_dir) / name, frame, pipeline.last.get("depth_m"),
                                Grasp.from_row(record.grasp), record)

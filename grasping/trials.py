@@ -18,7 +18,10 @@ Our success and the completion rate are binomial proportions and come with Wilso
 intervals (:func:`wilson_interval`); the paper's ratio is not a proportion and has none.
 
 Nothing here knows about simulation: a backend implements :class:`GraspTable` (sim or real) and
-the caller supplies a *policy* ``policy(frame) -> Grasp (world frame) | None``.
+the caller supplies a *policy* ``policy(frame) -> Grasp (world frame) | None``. A user's
+depth-completion plug-in that fails inside the policy (``transcg.plugins.PluginFailure``) makes a
+``plugin_error`` attempt (no grasp, no object blamed); the experiment goes on, or with
+``TrialConfig(on_plugin_error="stop")`` ends with the reason ``plugin_error``.
 """
 
 from __future__ import annotations
@@ -36,9 +39,12 @@ from grasping.device_protocols import Frame
 from grasping.execute import GraspOutcome
 from grasping.grasp_group import Grasp
 from transcg.io import atomic_write_bytes, atomic_write_json
+from transcg.plugins import PluginFailure
 
 #: Why an experiment ended.
-END_REASONS = ("clear", "failed", "no_grasp", "attempt_limit")
+END_REASONS = ("clear", "failed", "no_grasp", "attempt_limit", "plugin_error")
+#: What a depth-completion plug-in's failure does to a run (``TrialConfig.on_plugin_error``).
+PLUGIN_ERROR_CHOICES = ("continue", "stop")
 
 
 @dataclass(frozen=True)
@@ -83,15 +89,21 @@ class TrialConfig:
         max_failures: an experiment ends when one object has failed this many times (paper: 3).
         max_attempts_per_object: attempt cap = this × #objects (guards against failures that
             cannot be blamed on any object; the protocol itself never needs more than 3 × K).
+        on_plugin_error: after a ``plugin_error`` attempt, ``"continue"`` the experiment or
+            ``"stop"`` it (end reason ``plugin_error``).
     """
 
     max_failures: int = 3
     max_attempts_per_object: int = 3
+    on_plugin_error: str = "continue"
 
     def __post_init__(self) -> None:
         if self.max_failures < 1 or self.max_attempts_per_object < 1:
             raise ValueError(f"TrialConfig.max_failures and max_attempts_per_object must be >= 1, "
                              f"got {self.max_failures}, {self.max_attempts_per_object}")
+        if self.on_plugin_error not in PLUGIN_ERROR_CHOICES:
+            raise ValueError(f"TrialConfig.on_plugin_error must be one of {PLUGIN_ERROR_CHOICES}, "
+                             f"got {self.on_plugin_error!r}")
 
 
 class ProtocolState:
@@ -111,6 +123,7 @@ class ProtocolState:
         self.attempts = 0
         self.successes = 0
         self.no_grasp = False
+        self.plugin_stopped = False
 
     @property
     def max_attempts(self) -> int:
@@ -139,6 +152,8 @@ class ProtocolState:
             return "failed"
         if self.no_grasp:
             return "no_grasp"
+        if self.plugin_stopped:
+            return "plugin_error"
         if self.attempts >= self.max_attempts:
             return "attempt_limit"
         return None
@@ -165,6 +180,7 @@ class AttemptRecord:
     # simulation only (None on the real robot): the planner's depth against the exact depth
     phantom_fraction: float | None = None  # share of the planner's cloud > 3 cm in front of the true surface
     glass_rmse_m: float | None = None  # RMSE of the planner's depth on the transparent mask, metres
+    error: str = ""  # a plugin_error attempt: what the plug-in did (transcg.plugins.PluginFailure)
 
 
 @dataclass(frozen=True)
@@ -277,7 +293,15 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
     while state.end_reason() is None:
         start = time.perf_counter()
         frame = table.capture()
-        grasp = policy(frame)
+        try:
+            grasp = policy(frame)
+        except PluginFailure as err:  # recorded as an attempt; the run is not lost
+            rec = _plugin_error(index, state, err, time.perf_counter() - start)
+            records.append(rec)
+            if on_attempt is not None:
+                on_attempt(rec, frame)
+            state.plugin_stopped = config.on_plugin_error == "stop"
+            continue
         if on_plan is not None:
             on_plan(frame, grasp)
         if grasp is None:
@@ -292,6 +316,13 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
             on_attempt(rec, frame)
     return ExperimentRecord(index, int(seed), state.objects, tuple(records), tuple(state.grasped),
                             state.end_reason() or "no_grasp", {**(extra or {}), "lost": list(state.lost)})
+
+
+def _plugin_error(index: int, state: ProtocolState, err: PluginFailure, elapsed_s: float) -> AttemptRecord:
+    """Count a plug-in failure as a failed attempt blamed on no object, and its record."""
+    state.record(AttemptResult(GraspOutcome(False, "plugin_error", {"stage": "depth", "error": str(err)})))
+    return AttemptRecord(index, state.attempts, False, "plugin_error", None, None, "depth", 0.0, 0.0, (), elapsed_s,
+                         error=str(err))
 
 
 def _record(index: int, attempt: int, result: AttemptResult, grasp: Grasp, elapsed_s: float,
