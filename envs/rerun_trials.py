@@ -62,6 +62,7 @@ class TrialRecorder:
         self._clock_s = 0.0  # the ``motion_s`` timeline: simulated time, run-wide
         self._t0 = self._last_sample = None
         self._attempt_start_s = 0.0
+        self._planned = False
         self._shown: set[int] = set()
         rl.log_world(rec, self.root)
         rl.log_label_classes(rec, self.root)
@@ -89,6 +90,7 @@ class TrialRecorder:
     def on_plan(self, frame: Frame, grasp: Grasp | None) -> None:
         """The frame and the planner's view of it, before ``grasp`` (world frame) is executed."""
         self.step += 1
+        self._planned = True
         self._clock_s += 1.0  # a gap between attempts on the motion timeline
         self._t0 = self._last_sample = None
         self._attempt_start_s = self._clock_s
@@ -115,9 +117,18 @@ class TrialRecorder:
         rl.log_arm(self.rec, self.root, q, self.backend.rig.T_world_base)
 
     def on_attempt(self, record, frame: Frame) -> None:
-        """The attempt's outcome (a ``grasping.trials.AttemptRecord``) and its contacts."""
+        """The attempt's outcome (a ``grasping.trials.AttemptRecord``) and its contacts. A
+        ``plugin_error`` attempt never reached :meth:`on_plan`: its frame is drawn here."""
+        if not self._planned:
+            self.step += 1
+            self._clock_s += 1.0
+            self.rec.at(attempt=self.step, motion_s=self._clock_s)
+            self._log_frame(frame)
+            rl.log_chosen(self.rec, self.root, None)
+        self._planned = False
         self.rec.at(attempt=self.step, motion_s=self._clock_s)
-        text = ", ".join(s for s in (f"stage {record.stage}" if record.stage else "", record.contact) if s)
+        parts = (f"stage {record.stage}" if record.stage else "", record.contact, getattr(record, "error", ""))
+        text = ", ".join(p for p in parts if p)
         rl.log_outcome(self.rec, self.root, record.kind, record.success, text)
         rl.log_contact(self.rec, self.root, record.peak_force_n, record.bodies)
         if record.grasp:

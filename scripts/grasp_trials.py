@@ -37,7 +37,9 @@ DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (DFNet-completed; the
               "transcg/weights/dfnet.safetensors or --dfnet-weights), gt (simulated ground truth, an oracle), "
               "inpaint (OpenCV inpainting of the missing pixels, a classical baseline), degraded:key=value,... "
               "(gt with controlled errors, e.g. degraded:bias=0.02,noise=0.01; docs/completion_sweep.md). A "
-              "comma list (e.g. raw,inpaint,gt) runs each on identical scenes. Default inpaint")
+              "comma list (e.g. raw,inpaint,gt) runs each on identical scenes. Your own network: MODULE:FACTORY[,key=value] "
+              "(a dotted module or a .py file and a factory returning a transcg.completion.DepthCompletion, e.g. "
+              "docs/examples/my_completion.py:make_completion; docs/trials.md#your-own-depth-completion). Default inpaint")
 DETECTOR_HELP = ("analytic (antipodal sampling on the cloud, grasping/baseline.py; needs no training) or "
                  "learned (GraspNet-baseline network; shipped weights grasping/weights/detector.safetensors, "
                  "see detector.json there). Default analytic: it scores higher than the shipped network "
@@ -80,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tracker-pose", type=floats, help="real backend: T_world_tracker as 16 numbers, row-major "
                    "(default: the config's cell.T_world_tracker; without one, objects are only counted)")
     p.add_argument("--dfnet-weights", help="DFNet .safetensors (default transcg/weights/dfnet.safetensors)")
+    p.add_argument("--device", help="torch device of DFNet, the learned detector and plug-ins: cpu, cuda, cuda:1 "
+                   "(default: CUDA when available, else CPU)")
+    p.add_argument("--on-plugin-error", default="continue", choices=("continue", "stop"),
+                   help="when a --depth plug-in raises or returns a bad depth during a run: record a plugin_error "
+                   "attempt and go on (default), or stop that plug-in's run (its finished experiments are kept)")
     p.add_argument("--detector-weights", help="detector .safetensors (default grasping/weights/detector.safetensors)")
     p.add_argument("--json", help="write every experiment and attempt, and the totals, to this JSON file")
     p.add_argument("--csv", help="write one row per attempt to this CSV file")
@@ -110,7 +117,8 @@ def options_from_args(args):
         image_size=args.image_size, split=args.split, objects_dir=args.objects_dir, mesh_scale=args.mesh_scale,
         real_config=args.real_config,
         execute=args.execute, dfnet_weights=args.dfnet_weights, detector_weights=args.detector_weights,
-        strip_dir=args.strip, rerun=args.rerun, drop_xyz=args.drop_xyz, home_joints=args.home_joints, tracker_pose=args.tracker_pose)
+        strip_dir=args.strip, rerun=args.rerun,
+        on_plugin_error=args.on_plugin_error, device=args.device, drop_xyz=args.drop_xyz, home_joints=args.home_joints, tracker_pose=args.tracker_pose)
 
 
 @cli_errors
@@ -169,16 +177,18 @@ def per_object_main(args) -> dict:
 
 def paper_main(args) -> dict:
     """``--paper``: every depth source with the paper's protocol; writes the table and chart."""
-    from envs.paper_table import markdown_table, paper_options, run_paper, write_paper_outputs
+    from envs.paper_table import PAPER_DEPTHS, markdown_table, paper_options, run_paper, write_paper_outputs
     from grasping.trials import format_table_v
 
     if args.backend != "sim":
         raise SystemExit("error: --paper runs in simulation (--backend sim)")
+    plugins = paper_plugins(args)
     opts = paper_options(seed=args.seed, engine=args.engine, image_size=args.image_size,
                          dfnet_weights=args.dfnet_weights, detector=args.detector,
-                         detector_weights=args.detector_weights)
+                         detector_weights=args.detector_weights, device=args.device,
+                         on_plugin_error=args.on_plugin_error)
     start = time.perf_counter()
-    rows = run_paper(opts, progress=not args.no_progress, workers=args.workers)
+    rows = run_paper(opts, depths=PAPER_DEPTHS + plugins, progress=not args.no_progress, workers=args.workers)
     wall = round(time.perf_counter() - start, 1)
     for r in rows:
         if r.skipped:
@@ -186,12 +196,26 @@ def paper_main(args) -> dict:
         else:
             print(format_table_v(r.experiments, title=f"\nTable V ({r.depth}, sim/{r.engine}/{r.camera}, "
                                                        f"{r.wall_s / 60:.1f} min)"))
-    command = "python scripts/grasp_trials.py --paper" + (f" --seed {args.seed}" if args.seed else "")
+    command = ("python scripts/grasp_trials.py --paper" + (f" --seed {args.seed}" if args.seed else "")
+               + (f" --depth {','.join(plugins)}" if plugins else ""))
     paths = write_paper_outputs(rows, args.out_dir, {**opts.to_dict(), "wall_time_s": wall}, command)
     print(f"\n{markdown_table(rows)}\n\nwrote {', '.join(map(str, paths.values()))} in {wall / 60:.1f} min")
     summary = {f"{r.depth}/{r.engine}": (r.totals or {"skipped": r.skipped}) for r in rows}
     print(json.dumps({"wall_time_s": wall, "totals": summary}))
     return {"rows": rows, "wall_time_s": wall}
+
+
+def paper_plugins(args) -> tuple:
+    """``--paper``: the plug-in specs of ``--depth`` (rows added to Table V after the paper's four),
+    each loaded and checked now, so that a bad one fails before any row runs."""
+    from grasping.degraded import is_degraded_spec
+    from grasping.depth_sources import split_depth_list
+    from transcg.plugins import is_plugin_spec, load_plugin
+
+    plugins = tuple(d for d in split_depth_list(args.depth) if is_plugin_spec(d) and not is_degraded_spec(d))
+    for spec in plugins:
+        load_plugin(spec, device=args.device)
+    return plugins
 
 
 if __name__ == "__main__":
