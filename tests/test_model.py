@@ -343,7 +343,7 @@ def test_flop_count_matches_design_figure():
 
 # --- GatedHeightDFNet: the DFNet backbone with a transparency gate and a height target -----------------------
 
-from transcg.gated_height import GatedHeightConfig, GatedHeightDFNet  # noqa: E402
+from transcg.model import GatedHeightConfig, GatedHeightDFNet  # noqa: E402
 from transcg.loss import mask_bce  # noqa: E402
 
 SMALL = {"hidden": 16, "num_layers": 2, "growth": 4}

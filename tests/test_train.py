@@ -319,7 +319,7 @@ def test_extra_data_roots_join_training_and_validation(tiny_root, tmp_path):
 
 
 def test_gated_height_variant_trains_resumes_and_loads(tiny_root, tmp_path):
-    from transcg.gated_height import GatedHeightDFNet
+    from transcg.model import GatedHeightDFNet
 
     config = _config(tiny_root, tmp_path / "v", variant={"target": "height", "h_max_m": 0.2},
                      mask_bce_weight=0.1, crop_size=(32, 32), loss_region="all", epochs=1)

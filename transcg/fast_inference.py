@@ -24,7 +24,7 @@ from torch import nn
 
 from transcg.cpu import fused_ops_run, resolve_conv_path
 from transcg.int8 import Int8Calibration, build_int8_dfnet, find_calibration
-from transcg.model import DFNet
+from transcg.model import DFNet, GatedHeightDFNet
 from transcg.winograd import WinogradDFNet
 
 
@@ -165,6 +165,20 @@ class InferenceDFNet(nn.Module):
         return self.net(rgb, depth.float()).float()
 
 
+class VariantInference(nn.Module):
+    """A :class:`transcg.model.GatedHeightDFNet` for inference at ``VARIANT_INFERENCE_PATH`` (fp32):
+    BatchNorm folded, conv+ReLU fused, NHWC; its ``forward`` without ``return_parts``."""
+
+    def __init__(self, model: GatedHeightDFNet):
+        super().__init__()
+        self.net = fuse_for_inference(fold_batchnorm(model)).to(memory_format=torch.channels_last)
+        self.dtype = torch.float32
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor, intrinsics=None, plane=None) -> torch.Tensor:
+        rgb = rgb.float().contiguous(memory_format=torch.channels_last)
+        return self.net(rgb, depth.float(), intrinsics, plane)
+
+
 def build_inference_model(
     model: DFNet, precision: str = "auto", device: str | torch.device = "cpu", compile: bool = False,
     int8_calibration: Int8Calibration | None = None,
@@ -178,8 +192,8 @@ def build_inference_model(
     only when there is one. The module's ``dtype`` is float32 or bfloat16.
     """
     device = torch.device(device)
-    if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant around DFNet (transcg.gated_height)
-        return model.inference_model(device)
+    if isinstance(model, GatedHeightDFNet):  # DFNet's int8/bf16/Winograd paths are DFNet's own
+        return VariantInference(model).to(device).eval()
     if int8_calibration is None and precision == "auto" and resolve_conv_path(precision, device, compile) == "int8":
         int8_calibration = find_calibration(model)
     path = resolve_conv_path(precision, device, compile, int8_calibrated=int8_calibration is not None)

@@ -29,10 +29,8 @@ import torch.nn.functional as F
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
 from transcg.cpu import resolve_conv_path
 from transcg.fast_inference import build_inference_model
-from transcg.gated_height import INFERENCE_PATH
-from transcg.gated_height import INFERENCE_PATH
 from transcg.int8 import find_calibration
-from transcg.model import DFNet, load_dfnet
+from transcg.model import VARIANT_INFERENCE_PATH, DFNet, load_dfnet
 
 #: The network's working size (width, height), as in the paper.
 WORKING_SIZE = (320, 240)
@@ -107,10 +105,10 @@ class DepthCompleter:
         wants_int8 = resolve_conv_path(precision, self.device, compile) == "int8"
         calibration = find_calibration(model, source) if wants_int8 else None
         self.precision = resolve_conv_path(precision, self.device, compile, int8_calibrated=calibration is not None)
-        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.gated_height)
-            self.precision = INFERENCE_PATH
-        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.gated_height)
-            self.precision = INFERENCE_PATH
+        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.model)
+            self.precision = VARIANT_INFERENCE_PATH
+        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.model)
+            self.precision = VARIANT_INFERENCE_PATH
         self.net = build_inference_model(model, self.precision, self.device, compile=compile,
                                          int8_calibration=calibration)
         self.image_size = tuple(int(s) for s in image_size)
