@@ -107,8 +107,6 @@ class DepthCompleter:
         self.precision = resolve_conv_path(precision, self.device, compile, int8_calibrated=calibration is not None)
         if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.model)
             self.precision = VARIANT_INFERENCE_PATH
-        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.model)
-            self.precision = VARIANT_INFERENCE_PATH
         self.net = build_inference_model(model, self.precision, self.device, compile=compile,
                                          int8_calibration=calibration)
         self.image_size = tuple(int(s) for s in image_size)
