@@ -31,7 +31,9 @@ def make_views(rng, scene_type="cluttered", empty_mask=False):
 def write_dataset(root, scenes=(("isolated", "train"), ("cluttered", "train"), ("cluttered", "test")), pids=(0, 1, 2),
                   empty_mask_scene=None):
     rng = np.random.default_rng(0)
-    writer = DatasetWriter(root, image_size=(W, H))
+    T_camera2_camera1 = np.eye(4)
+    T_camera2_camera1[0, 3] = -0.07  # the L515's poses are the D435's (pose/) seen from 7 cm to the right
+    writer = DatasetWriter(root, image_size=(W, H), T_camera2_camera1=T_camera2_camera1)
     written = {}
     for scene_id, (scene_type, split) in enumerate(scenes, start=1):
         for pid in pids:

@@ -6,7 +6,8 @@ Layout (docs/architecture.md#dataset-layout)::
     <root>/camera_intrinsics/1-camIntrinsics-D435.npy, 2-camIntrinsics-L515.npy   (3×3, 1280×720 frame)
     <root>/scene{N}/metadata.json   {type, split, model_list, D435_valid_perspective_list, ...}
     <root>/scene{N}/{pid}/rgb{c}.png depth{c}.png depth{c}-gt.png depth{c}-gt-mask.png depth{c}-gt-sn.png
-    <root>/scene{N}/{pid}/pose/{object_id}.npy      (4×4 T_cam_obj)
+    <root>/scene{N}/{pid}/pose/{object_id}.npy      (4×4 T_d435_obj: the D435's frame, for both cameras)
+    <root>/T_camera2_camera1.npy    (4×4 T_l515_d435: D435-frame points to the L515's frame)
 
 c = 1 is the D435 (depth PNG = metres × 1000), c = 2 the L515 (× 4000). The official loader reads
 the intrinsics as ``camIntrinsics-D435.npy``, the released dataset names them with a numeric
@@ -16,6 +17,11 @@ the 1280×720 frame, as in the real dataset (the official loader scales them by 
 the written size as ``{c}-camIntrinsics-{name}-{W}x{H}.npy``. The metadata carries one key the real
 dataset lacks, ``image_size`` (the width and height of the written images); readers of the real
 dataset ignore it and our reader assumes 1280×720 when it is absent.
+
+One frame for ``pose/`` (docs/dataset.md#object-poses): as in the official collector, a
+viewpoint's poses are stored once, in the D435's frame (:data:`POSE_CAMERA`), and the L515's are
+``T_camera2_camera1 @ T_d435_obj`` with the rig's camera-to-camera transform kept at the root.
+:func:`read_sample` returns the poses in the frame of the camera asked for.
 """
 
 from __future__ import annotations
@@ -40,6 +46,12 @@ PLAUSIBLE_MEDIAN_DEPTH_M = (0.05, 10.0)
 #: TransCG's depth range, metres (valid ground truth and DFNet's loss: transcg/training_data.py's
 #: depth_min/depth_max); most valid pixels of a table scene lie inside it.
 DATASET_DEPTH_RANGE_M = (0.3, 1.5)
+#: The camera whose frame ``pose/{object_id}.npy`` is in: the D435, as in the official collector
+#: (its L515 renderer maps each pose with ``T_camera2_camera1``; docs/dataset.md#object-poses).
+POSE_CAMERA = 1
+#: The released dataset's name for the rig's camera-to-camera transform (at the dataset root):
+#: ``T_camera2_camera1`` maps points in the D435 (camera 1) frame to the L515 (camera 2) frame.
+CAMERA_TRANSFORM_FILE = "T_camera2_camera1.npy"
 
 
 class DatasetFormatError(ValueError):
@@ -68,6 +80,61 @@ def sample_dir(root: Path, scene_id: int, perspective_id: int) -> Path:
 def _check_camera(camera: int) -> None:
     if camera not in CAMERAS:
         raise ValueError(f"camera must be 1 (D435) or 2 (L515), got {camera!r}")
+
+
+def camera_transform_path(root) -> Path:
+    """Where the rig's camera-to-camera transform is kept: ``<root>/T_camera2_camera1.npy``."""
+    return Path(root) / CAMERA_TRANSFORM_FILE
+
+
+def _rigid_problem(T: np.ndarray) -> str | None:
+    """Why ``T`` is not a 4×4 rigid transform (metres), or None if it is one."""
+    if T.shape != (4, 4) or not np.issubdtype(T.dtype, np.number) or not np.all(np.isfinite(T)):
+        return f"expected a finite 4×4 matrix, got shape {T.shape} dtype {T.dtype}"
+    R = T[:3, :3].astype(np.float64)
+    # 1e-6: a calibrated rotation saved in float32 is still a rotation
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0 or \
+            not np.allclose(T[3], [0, 0, 0, 1]):
+        return "expected a rigid transform (orthonormal rotation, det +1, last row 0 0 0 1)"
+    return None
+
+
+def write_camera_transform(root, T_camera2_camera1: np.ndarray) -> Path:
+    """Write the rig's ``T_camera2_camera1`` (4×4, metres; D435-frame points to the L515's frame)."""
+    T = np.asarray(T_camera2_camera1, dtype=np.float64)
+    problem = _rigid_problem(T)
+    if problem:
+        raise ValueError(f"T_camera2_camera1: {problem}")
+    return atomic_save_npy(camera_transform_path(root), T)
+
+
+def read_camera_transform(root) -> np.ndarray:
+    """The rig's ``T_camera2_camera1`` (4×4 float64), which turns the stored D435-frame poses into
+    the L515's; raises :class:`DatasetFormatError` naming the file when it is missing or malformed."""
+    path = camera_transform_path(root)
+    if not path.exists():
+        raise DatasetFormatError(
+            f"missing {path}: pose/ holds the D435's poses and the L515's are derived with it; a dataset "
+            "written before it existed stored the poses in another frame (docs/dataset.md#object-poses)")
+    try:
+        T = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as err:
+        raise DatasetFormatError(f"{path} is not a readable .npy matrix: {err}") from None
+    problem = _rigid_problem(T)
+    if problem:
+        raise DatasetFormatError(f"{path}: {problem}")
+    return T.astype(np.float64)
+
+
+def poses_in_camera(poses_d435: dict, camera: int, T_camera2_camera1: np.ndarray | None) -> dict:
+    """Object poses stored in the D435 frame (``pose/``) in camera ``camera``'s frame:
+    ``T_cam_obj = T_camera2_camera1 @ T_d435_obj`` for the L515, unchanged for the D435."""
+    _check_camera(camera)
+    if camera == POSE_CAMERA:
+        return dict(poses_d435)
+    if T_camera2_camera1 is None:
+        raise ValueError("the L515's poses need T_camera2_camera1")
+    return {k: T_camera2_camera1 @ T for k, T in poses_d435.items()}
 
 
 def encode_depth(depth_m: np.ndarray, camera: int, what: str = "depth") -> np.ndarray:
@@ -107,10 +174,13 @@ class DatasetWriter:
             own name (:func:`sized_intrinsics_path`) and, rescaled to the 1280×720 frame, under the
             official names, which is what code written for the real dataset expects.
         image_size: (width, height) of every image written.
+        T_camera2_camera1: the rig's 4×4 camera-to-camera transform (D435-frame points to the
+            L515's frame, metres), written to :func:`camera_transform_path`; a dataset with L515
+            samples needs it for the L515's poses (``pose/`` holds the D435's).
     """
 
     def __init__(self, root, intrinsics: dict[int, np.ndarray] | None = None,
-                 image_size: tuple[int, int] = TRANSCG_IMAGE_SIZE):
+                 image_size: tuple[int, int] = TRANSCG_IMAGE_SIZE, T_camera2_camera1: np.ndarray | None = None):
         self.root = Path(root)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         if intrinsics is None:
@@ -127,6 +197,8 @@ class DatasetWriter:
             for path in intrinsics_paths(self.root, camera):
                 atomic_save_npy(path, full)
             atomic_save_npy(sized_intrinsics_path(self.root, camera, self.image_size), K)
+        if T_camera2_camera1 is not None:
+            write_camera_transform(self.root, T_camera2_camera1)
 
     def write_sample(self, scene_id: int, perspective_id: int, camera: int, rgb, depth_m, depth_gt_m,
                      mask, normals, poses: dict[int, np.ndarray], extra_png: dict | None = None) -> Path:
@@ -135,7 +207,12 @@ class DatasetWriter:
         Args:
             rgb: H×W×3 uint8 RGB.  depth_m, depth_gt_m: H×W float metres, 0 = missing.
             mask: H×W bool transparent-object mask.  normals: H×W×3 unit normals, camera frame.
-            poses: object id → 4×4 ``T_cam_obj``.  extra_png: file stem → uint8/uint16 image.
+            poses: object id → 4×4 ``T_cam_obj`` in this camera's frame. They are stored with the
+                D435's sample only (``pose/`` is in its frame, :data:`POSE_CAMERA`); an L515 call's
+                poses are checked for shape and not stored, since :func:`read_sample` derives the
+                L515's from the D435's with ``T_camera2_camera1``. So the files do not depend on
+                which camera was written last, or on a resumed run redoing one camera only.
+            extra_png: file stem → uint8/uint16 image.
 
         Returns:
             The sample folder. The RGB image is written last, so a sample is complete once it exists.
@@ -157,7 +234,8 @@ class DatasetWriter:
         atomic_write_png(out / f"depth{c}-gt-sn.png", encode_normals(np.asarray(normals)))
         for object_id, T in poses.items():
             check_shape(np.asarray(T), (4, 4), f"poses[{object_id}]")
-            atomic_save_npy(out / "pose" / f"{int(object_id)}.npy", np.asarray(T, dtype=np.float64))
+            if camera == POSE_CAMERA:
+                atomic_save_npy(out / "pose" / f"{int(object_id)}.npy", np.asarray(T, dtype=np.float64))
         for stem, image in (extra_png or {}).items():
             atomic_write_png(out / f"{stem}.png", image)
         atomic_write_png(out / f"rgb{c}.png", rgb)
@@ -355,9 +433,25 @@ class Sample:
     poses: dict
 
 
+def read_pose_files(folder: Path) -> dict:
+    """``{object_id: 4×4 T_d435_obj}`` from a viewpoint folder's ``pose/`` (empty without one)."""
+    poses = {}
+    if (folder / "pose").is_dir():
+        for f in sorted((folder / "pose").glob("*.npy")):
+            T = np.load(f, allow_pickle=False)
+            if T.shape != (4, 4):
+                raise DatasetFormatError(f"{f}: expected a 4×4 pose, got shape {T.shape}")
+            poses[int(f.stem)] = T
+    return poses
+
+
 def read_sample(root, scene_id: int, perspective_id: int, camera: int, with_normals: bool = True,
                 with_poses: bool = True) -> Sample:
-    """Read one sample; raises :class:`DatasetFormatError` naming the file for any problem."""
+    """Read one sample; raises :class:`DatasetFormatError` naming the file for any problem.
+
+    ``poses`` are ``T_cam_obj`` in camera ``camera``'s frame: the stored D435-frame poses, mapped
+    with :func:`read_camera_transform` for the L515 (docs/dataset.md#object-poses).
+    """
     _check_camera(camera)
     folder = sample_dir(Path(root), scene_id, perspective_id)
     c = camera
@@ -372,13 +466,9 @@ def read_sample(root, scene_id: int, perspective_id: int, camera: int, with_norm
     normals = None
     if with_normals:
         normals = decode_normals(_read_png(folder / f"depth{c}-gt-sn.png", np.uint8, 3))
-    poses = {}
-    if with_poses and (folder / "pose").is_dir():
-        for f in sorted((folder / "pose").glob("*.npy")):
-            T = np.load(f, allow_pickle=False)
-            if T.shape != (4, 4):
-                raise DatasetFormatError(f"{f}: expected a 4×4 pose, got shape {T.shape}")
-            poses[int(f.stem)] = T
+    poses = read_pose_files(folder) if with_poses else {}
+    if poses and camera != POSE_CAMERA:
+        poses = poses_in_camera(poses, camera, read_camera_transform(root))
     return Sample(rgb, depth, depth_gt, mask, normals, poses)
 
 

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from sim.generate.plan import plan_scenes, plan_work
 from sim.generate.presets import GeneratorConfig
-from sim.generate.worker import ViewpointWorker, build_scene, sample_complete, scene_json_path
+from sim.generate.worker import ViewpointWorker, build_scene, camera_to_camera, sample_complete, scene_json_path
 from sim.scene import Scene
 from transcg.layout import DatasetWriter, read_sample, sample_dir
 from transcg.geometry import CAMERAS
@@ -29,10 +29,18 @@ from transcg.io import atomic_write_json
 from transcg.verify import VerifyConfig, check_frame
 
 MANIFEST = "generation.json"
+#: The manifest's record of how ``pose/`` was written: once per viewpoint, in the D435's frame
+#: (docs/dataset.md#object-poses). A manifest without it is from the old rule, under which each
+#: camera wrote its own poses into the one folder and the last one written won.
+POSE_FRAME = {"pose_frame": "D435"}
 
 
 class ManifestMismatchError(RuntimeError):
     """The output folder holds a dataset generated with other settings."""
+
+
+class OldPoseFrameError(ManifestMismatchError):
+    """The output folder holds a dataset whose poses were written under the old rule."""
 
 
 def _stored_config(values) -> GeneratorConfig | None:
@@ -49,13 +57,18 @@ def _stored_config(values) -> GeneratorConfig | None:
 def check_manifest(root: Path, config: GeneratorConfig) -> None:
     """Write the manifest on the first run; on a rerun, refuse a different configuration."""
     path = root / MANIFEST
-    wanted = {"generator": "transcg-sim", "config": config.to_dict()}
+    wanted = {"generator": "transcg-sim", "config": config.to_dict(), **POSE_FRAME}
     if path.exists():
         found = json.loads(path.read_text())
         if _stored_config(found.get("config")) != config:
             raise ManifestMismatchError(
                 f"{root} was generated with {found.get('config')}, not {wanted['config']}; "
                 "use another --out or the same arguments to resume")
+        if found.get("pose_frame") != POSE_FRAME["pose_frame"]:
+            # resuming would mix the old files with new ones; the migration rewrites them all
+            raise OldPoseFrameError(
+                f"{root} was generated before pose/ had one frame (each camera overwrote the other's "
+                f"poses); run `python -m sim.generate.migrate {root}` first (docs/dataset.md#object-poses)")
         return
     atomic_write_json(path, wanted)
 
@@ -209,7 +222,7 @@ def write_metadata(root: Path, config: GeneratorConfig, scenes, verify: VerifyCo
     """Scene metadata (valid perspectives after verification), models/ and the root metadata."""
     from sim.objects.io import export_library
 
-    writer = DatasetWriter(root, image_size=config.image_size)
+    writer = DatasetWriter(root, image_size=config.image_size, T_camera2_camera1=camera_to_camera())
     for plan in scenes:
         scene = Scene.from_json(scene_json_path(root, plan.scene_id))
         model_list = sorted({int(o.object_id) for o in scene.objects})

@@ -19,12 +19,25 @@ from sim.generate.presets import GeneratorConfig
 from sim.render import RenderConfig, Renderer
 from sim.scene import Scene, make_scene, viewpoint_trajectory
 from sim.sensors import labels_from_references
-from transcg.layout import DatasetWriter, sample_dir
-from transcg.geometry import CAMERAS, make_pose
+from transcg.layout import POSE_CAMERA, DatasetWriter, sample_dir
+from transcg.geometry import CAMERAS, invert_pose, make_pose
 from transcg.io import atomic_save_npy
 
 #: The L515 sits beside the D435 on the wrist mount: its optical centre in the D435 frame, metres.
 L515_OFFSET_M = (0.07, 0.0, 0.0)
+
+
+def camera_to_camera() -> np.ndarray:
+    """The rig's ``T_camera2_camera1`` (= ``T_l515_d435``): D435-frame points to the L515's frame,
+    written beside the dataset as the released TransCG does (docs/dataset.md#object-poses)."""
+    return invert_pose(make_pose(np.eye(3), np.array(L515_OFFSET_M)))
+
+
+def object_poses(scene: Scene, T_world_cam: np.ndarray) -> dict:
+    """``{object_id: T_cam_obj}`` of every placed object seen from ``T_world_cam`` (4×4, metres):
+    the ``pose/`` files, computed as the ground truth computes them (``sim.render.ground_truth``)."""
+    T_cam_world = invert_pose(np.asarray(T_world_cam, dtype=np.float64))
+    return {int(o.object_id): T_cam_world @ o.T_world_obj for o in scene.objects}
 
 
 def scene_json_path(root: Path, scene_id: int) -> Path:
@@ -74,7 +87,7 @@ class ViewpointWorker:
     def __init__(self, root, config: GeneratorConfig):
         self.root = Path(root)
         self.config = config
-        self.writer = DatasetWriter(self.root, image_size=config.image_size)
+        self.writer = DatasetWriter(self.root, image_size=config.image_size, T_camera2_camera1=camera_to_camera())
         renderer = Renderer(RenderConfig(quality=config.quality))
         self.cameras = {c: SceneCapture(config.capture_config(CAMERAS[c].name.lower()), renderer) for c in CAMERAS}
         self._scene_id, self._scene, self._trajectory = None, None, None
@@ -113,6 +126,9 @@ class ViewpointWorker:
         labels = labels_from_references(view.depth_m, view.references, gt.depth_m)
         timings["failure_labels"] += time.perf_counter() - t0
         t0 = time.perf_counter()
+        # pose/ is the D435's, whichever camera this is and whichever was rendered last (a resumed
+        # run may redo one camera only): the L515's poses are derived from it on read
+        poses = object_poses(self._scene, T_world_cam) if camera == POSE_CAMERA else {}
         self.writer.write_sample(scene_id, pid, camera, view.rgb, view.depth_m, gt.depth_m, gt.mask,
-                                 gt.normals_cam, gt.poses_cam, extra_png={f"depth{camera}-fail": labels})
+                                 gt.normals_cam, poses, extra_png={f"depth{camera}-fail": labels})
         timings["write"] += time.perf_counter() - t0
