@@ -7,6 +7,7 @@
     python scripts/eval_dfnet.py --data-root D --figure docs/dfnet_error_maps.png --figure-samples 108 180 171
     python scripts/eval_dfnet.py --data-root data/sim --official-checkpoint checkpoint.tar   # official DFNet
     python scripts/eval_dfnet.py --data-root <real TransCG> --weights runs/dfnet/best.safetensors  # sim → real
+    python scripts/eval_dfnet.py --data-root D --depth docs/examples/my_completion.py:make_completion  # your network
 
 One table per camera (D435-like, L515-like) and one for both together. Metrics (RMSE, REL, MAE in
 metres; δ in %) on the transparent mask ∩ valid ground truth, per image then averaged, as the
@@ -20,6 +21,11 @@ Each set of weights is fed in its own input convention (``transcg.convention``, 
 weights' JSON): ours in metres, weights converted from the official checkpoint
 (``scripts/convert_official_dfnet.py``) or read directly with ``--official-checkpoint`` with the
 official inference's preprocessing; their row is labelled "DFNet (official)".
+
+``--depth MODULE:FACTORY[,key=value]`` (repeatable) adds a row for your own depth-completion
+network (``transcg.plugins``, docs/trials.md#your-own-depth-completion), labelled with its ``name``
+and fed uint8 RGB, metres and the intrinsics at the working size. A plug-in that fails during
+the evaluation loses its row only (the error is printed and kept in the JSON).
 """
 
 import argparse
@@ -39,6 +45,7 @@ from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES
 from transcg.model import load_dfnet
 from transcg.official import load_official_dfnet
+from transcg.plugins import PluginFailure, completion_predictor, load_plugin
 from transcg.cli import cli_errors
 
 METHODS = ("raw", "inpaint", "dfnet")
@@ -70,7 +77,9 @@ def main(argv=None) -> None:
     p.add_argument("--max-samples", type=int, default=None)
     p.add_argument("--precision", default="auto", choices=("fp32", "bf16", "int8", "winograd", "auto"),
                    help="DFNet's inference path (transcg.fast_inference); int8 uses the scales beside the weights")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="torch device of DFNet and of --depth plug-ins (cpu, cuda, ...)")
+    p.add_argument("--depth", action="append", default=[], metavar="MODULE:FACTORY",
+                   help="a row for your own depth-completion plug-in (transcg.plugins); repeatable")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--error-maps", type=Path, default=None, help="folder for Fig.5-like DFNet PNG strips")
     p.add_argument("--num", type=int, default=8, help="number of error-map strips")
@@ -91,24 +100,36 @@ def main(argv=None) -> None:
     # int8 scales from beside the weights (or the packaged weights'); official weights have none
     calibration = find_calibration(model, weights) if model is not None and not args.official_checkpoint else None
     names = dict(NAMES, dfnet="DFNet (official)" if convention and convention.official else "DFNet")
-    results = {}
+    plugins = {spec: load_plugin(spec, device=args.device) for spec in args.depth}  # a bad one fails here
+    names.update({spec: p.name for spec, p in plugins.items()})
+    results, failed = {}, {}
     for method in args.methods:
         results[method] = _evaluate(method, args, config, model, convention, calibration)
+    for spec, plugin in plugins.items():
+        try:
+            results[spec] = evaluate_predictor(completion_predictor(plugin), config, with_intrinsics=True)
+        except PluginFailure as err:  # this row is lost, not the others
+            failed[spec] = str(err)
+            print(f"error: {err}; its row is left out")
+    rows = [m for m in [*args.methods, *plugins] if m in results]
+    if not rows:
+        raise ValueError("no method was evaluated: " + "; ".join(failed.values()))
     precision = resolve_conv_path(args.precision, args.device, int8_calibrated=calibration is not None)
     groups = list(next(iter(results.values())))
-    width = max(12, *(len(names[m]) for m in args.methods))
+    width = max(12, *(len(names[m]) for m in rows))
     pixels = "transparent mask" if args.region == "mask" else "all valid pixels"
     for group in groups:
-        print(f"\n{group} ({args.split} split, {results[args.methods[0]][group]['num_images']} images, {pixels})")
+        print(f"\n{group} ({args.split} split, {results[rows[0]][group]['num_images']} images, {pixels})")
         print(f"{'method':<{width}}" + TABLE_HEADER[12:])  # the header's first 12 characters: the method column
-        for method in args.methods:
+        for method in rows:
             print(table_row(names[method].ljust(width), results[method][group]))
     print(f"(DFNet at {precision} on {args.device}; memory = process RSS; CPU {cpu_features().capability})")
     if args.markdown:
-        print(markdown(results, args.methods, groups, names))
+        print(markdown(results, rows, groups, names))
     print(json.dumps({"split": args.split, "region": args.region, "data_root": str(args.data_root), "precision": precision,
                       "weights": str(weights), "input_convention": convention.kind if convention else None,
-                      "results": results}))
+                      "results": results, "plugins": {s: {"name": p.name, "config": p.config} for s, p in plugins.items()},
+                      "plugin_errors": failed}))
 
 
 def _load(args):

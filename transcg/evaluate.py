@@ -77,7 +77,7 @@ def _dataset(config: EvalConfig):
 CAMERA_GROUPS = {1: "D435", 2: "L515"}
 
 
-def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str, dict]:
+def evaluate_predictor(predict, config: EvalConfig, on_sample=None, with_intrinsics: bool = False) -> dict[str, dict]:
     """Table II metrics of ``predict`` on the split, per camera and for all cameras together.
 
     Args:
@@ -85,6 +85,8 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
             torch tensors at the working size (raw depth, a baseline or a network).
         config: the split and working size.
         on_sample: ``on_sample(i, sample, pred)`` for every sample (pred: (H, W) float32 numpy).
+        with_intrinsics: call ``predict(rgb, depth, K)`` with the sample's 3×3 float64 intrinsics
+            at the working size (depth-completion plug-ins take them, ``transcg.plugins``).
 
     Returns:
         ``{"D435": r, "L515": r, "all": r}`` (cameras present only), each ``r`` holding the six
@@ -101,8 +103,9 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
             sample = ds[i]
             group = CAMERA_GROUPS[ds.samples[i][2]]
             rgb, depth = sample["rgb"][None], sample["depth"][None]
+            args = (rgb, depth, sample_intrinsics(sample)) if with_intrinsics else (rgb, depth)
             start = time.perf_counter()
-            pred = predict(rgb, depth)
+            pred = predict(*args)
             elapsed = time.perf_counter() - start
             pred = pred.cpu().float()
             for key in (group, "all"):
@@ -118,6 +121,12 @@ def evaluate_predictor(predict, config: EvalConfig, on_sample=None) -> dict[str,
         result["ms_per_image"] = 1000 * statistics.median(warm) if warm else float("nan")
         results[key] = result
     return results
+
+
+def sample_intrinsics(sample: dict) -> np.ndarray:
+    """3×3 float64 intrinsics of a ``TransCGDataset`` sample (its ``fx, fy, cx, cy``)."""
+    fx, fy, cx, cy = (float(sample[k]) for k in ("fx", "fy", "cx", "cy"))
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
 def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convention: InputConvention | None = None,

@@ -204,3 +204,17 @@ def load_plugin(spec: str, device: str | None = None, probe: bool = True) -> Plu
 
 def _kwargs_text(kwargs: dict) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in kwargs.items())
+
+
+def completion_predictor(completion):
+    """``predict(rgb, depth, K)`` for ``transcg.evaluate.evaluate_predictor(..., with_intrinsics=True)``
+    from any ``DepthCompletion`` (Table II rows of plug-ins): torch (1, 3, H, W) RGB in [0, 1] and
+    (1, H, W) metres in, (1, H, W) metres out; the completion sees uint8 RGB and numpy arrays."""
+    import torch
+
+    def predict(rgb, depth, K):
+        image = (rgb[0].permute(1, 2, 0).cpu().numpy() * 255.0).round().clip(0, 255).astype(np.uint8)
+        out = completion.complete(image, depth[0].cpu().numpy().astype(np.float32), K)
+        return torch.from_numpy(np.asarray(out, dtype=np.float32))[None]
+
+    return predict
