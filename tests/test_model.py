@@ -419,6 +419,7 @@ def test_gated_weights_round_trip_through_load_dfnet_and_the_inference_path(tmp_
     net = GatedHeightDFNet(GatedHeightConfig(**SMALL, h_max_m=0.25))
     with torch.no_grad():
         net.backbone.head[-1].weight.normal_(0, 0.05)  # a non-trivial output
+        net.backbone.head[-1].bias[1] = 3.0  # the gate mostly open
     net.eval()
     save_weights(net, tmp_path / "g.safetensors", metadata={"epoch": 3})
     weights_config_path(tmp_path / "g.safetensors").unlink()  # the header alone says what it is
@@ -433,8 +434,17 @@ def test_gated_weights_round_trip_through_load_dfnet_and_the_inference_path(tmp_
         torch.testing.assert_close(fast(rgb, depth, intr), expected, atol=1e-4, rtol=0)
     completer = DepthCompleter(tmp_path / "g.safetensors", device="cpu", image_size=(64, 48))
     assert completer.precision == "fp32"
-    out = completer.complete((rgb[0].permute(1, 2, 0).numpy() * 255).astype(np.uint8), depth[0].numpy())
+    rgb8 = (rgb[0].permute(1, 2, 0).numpy() * 255).astype(np.uint8)
+    out = completer.complete(rgb8, depth[0].numpy())
     assert out.shape == (48, 64) and np.isfinite(out).all() and (out > 0).all()
+    from transcg.geometry import scale_intrinsics
+
+    K1 = np.array([[60.0, 0, 32.0], [0, 60.0, 24.0], [0, 0, 1]])  # the scene's camera
+    at_k1 = completer.complete(rgb8, depth[0].numpy(), K=K1)
+    assert np.abs(at_k1 - out).max() > 1e-3  # the intrinsics reach the network
+    big = completer.complete(np.repeat(np.repeat(rgb8, 2, 0), 2, 1), np.repeat(np.repeat(depth[0].numpy(), 2, 0), 2, 1),
+                             K=scale_intrinsics(K1, (64, 48), (128, 96)))  # the same camera at twice the size
+    np.testing.assert_allclose(big[::2, ::2], at_k1, atol=1e-4)
 
 
 def test_dfnet_weights_start_the_backbone_but_its_last_convolution():

@@ -28,7 +28,8 @@ import torch.nn.functional as F
 
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
 from transcg.cpu import resolve_conv_path
-from transcg.fast_inference import build_inference_model
+from transcg.fast_inference import VariantInference, build_inference_model
+from transcg.geometry import scale_intrinsics
 from transcg.int8 import find_calibration
 from transcg.model import VARIANT_INFERENCE_PATH, DFNet, load_dfnet
 
@@ -124,7 +125,8 @@ class DepthCompleter:
         Args:
             rgb: H×W×3 or B×H×W×3 RGB, uint8 (0–255) or float in [0, 1]; numpy or torch.
             depth: H×W or B×H×W raw depth in metres, float; 0 or NaN = missing.
-            K: the intrinsics (``transcg.completion`` protocol); DFNet does not use them.
+            K: 3×3 intrinsics at the input size (``transcg.completion`` protocol); DFNet does not
+                use them, a ``GatedHeightDFNet`` rays its table plane with them (None: the D435's).
 
         Returns:
             float32 refined depth in metres with the shape of ``depth``; no NaN, values ≥ 0; depth
@@ -137,23 +139,23 @@ class DepthCompleter:
         out = np.empty(depth_np.shape, dtype=np.float32)
         for start in range(0, len(depth_np), self.batch_size):
             stop = start + self.batch_size
-            out[start:stop] = self._run(rgb_np[start:stop], depth_np[start:stop])
+            out[start:stop] = self._run(rgb_np[start:stop], depth_np[start:stop], K)
         return out[0] if single else out
 
     def complete_batch(self, rgbs, depths, Ks=None) -> np.ndarray:
         """B×H×W refined depth of a batch (the protocol's optional batch method)."""
         return self.complete(rgbs, depths)
 
-    def _run(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    def _run(self, rgb: np.ndarray, depth: np.ndarray, K=None) -> np.ndarray:
         if self.convention.official:  # exactly the official inference
             return self._run_official(rgb, depth)
         # The sensor measured these beyond the network's range (floor or wall behind the table): the
         # network saw them as holes and would invent a nearer surface there, which a grasp planner
         # takes for an object floating above the table's far edge. They are returned as measured.
         far = np.isfinite(depth) & (depth > self.depth_range[1])
-        return np.where(far, depth, self._run_ours(rgb, depth)).astype(np.float32, copy=False)
+        return np.where(far, depth, self._run_ours(rgb, depth, K)).astype(np.float32, copy=False)
 
-    def _run_ours(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    def _run_ours(self, rgb: np.ndarray, depth: np.ndarray, K=None) -> np.ndarray:
         height, width = depth.shape[1:]
         w, h = self.image_size
         rgb_t = torch.from_numpy(rgb).to(self.device).permute(0, 3, 1, 2)
@@ -166,7 +168,7 @@ class DepthCompleter:
             rgb_t = F.interpolate(rgb_t, size=(h, w), mode="nearest")  # as the dataset does
             depth_t = F.interpolate(depth_t[:, None], size=(h, w), mode="nearest")[:, 0]
         with torch.inference_mode():
-            pred = self.net(rgb_t.clamp(0.0, 1.0), depth_t)
+            pred = self.net(rgb_t.clamp(0.0, 1.0), depth_t, *_variant_intrinsics(self.net, K, (width, height), (w, h)))
             if (height, width) != (h, w):
                 # nearest, as the official inference: bilinear blends object and background depth
                 # at every edge into points that lie on neither (skirts in the grasp planner's cloud)
@@ -191,6 +193,14 @@ class DepthCompleter:
             metres = official_denormalise(out[i], lo, hi, self.convention).astype(np.float32)
             pred[i] = cv2.resize(metres, (width, height), interpolation=cv2.INTER_NEAREST)
         return np.nan_to_num(pred, nan=0.0, posinf=0.0, neginf=0.0).clip(min=0.0)
+
+
+def _variant_intrinsics(net, K, size, working) -> tuple:
+    """``(intrinsics (1, 4),)`` at the working size for a variant network given ``K`` at ``size``; () otherwise."""
+    if K is None or not isinstance(net, VariantInference):
+        return ()
+    K = scale_intrinsics(np.asarray(K, dtype=np.float64), tuple(size), tuple(working))
+    return (torch.tensor([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], dtype=torch.float32),)
 
 
 def _resolve_convention(convention, weights_path, depth_range) -> InputConvention:
