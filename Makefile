@@ -12,7 +12,7 @@ ISA_TESTS := tests/test_cpu.py tests/test_model.py tests/test_infer.py tests/tes
              tests/test_pointnet.py tests/test_detector.py tests/test_train.py
 RAY_STAMP := $(VENV)/.installed-ray
 
-.PHONY: setup lint test test-avx2 test-all demo clean
+.PHONY: setup lint test test-avx2 test-all demo clean standing-job
 
 setup: $(STAMP)
 
@@ -48,6 +48,13 @@ test-all: $(RAY_STAMP)
 
 demo: $(STAMP)
 	$(PY) scripts/demo.py
+
+# The standing DFNet job (docs/dfnet.md#the-standing-job): resumes the dataset generation, then the
+# training, detached from the shell (nice 19, one thread); rerun it to continue. Log: runs/standing/job.log.
+standing-job: $(STAMP)
+	mkdir -p runs/standing
+	setsid nohup scripts/standing_job.sh >> runs/standing/job.log 2>&1 < /dev/null &
+	@echo "standing job started; tail -f runs/standing/job.log"
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

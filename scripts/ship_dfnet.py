@@ -20,7 +20,7 @@ from pathlib import Path
 from transcg.convention import InputConvention
 from transcg.layout import read_metadata
 from transcg.infer import default_weights_path
-from transcg.model import load_dfnet, save_weights, weights_config
+from transcg.model import GatedHeightDFNet, count_parameters, load_dfnet, save_weights, weights_config
 from transcg.train import read_log
 from transcg.cli import cli_errors
 
@@ -48,7 +48,7 @@ def main(argv=None) -> None:
     data_root = Path(config["data_root"])
     card = {
         "weights": args.out.name,
-        "network": "DFNet (TransCG), 1,251,197 parameters, input convention 'metres'",
+        "network": network_name(load_dfnet(chosen)),
         "data": _data(data_root),
         "extra_data": [_data(Path(r)) for r in config.get("extra_data_roots", ())],
         "training": {
@@ -68,6 +68,18 @@ def main(argv=None) -> None:
     model = load_dfnet(chosen)
     save_weights(model, args.out, metadata={"card": _finite(card), "input_convention": InputConvention().to_dict()})
     print(json.dumps({"out": str(args.out), "bytes": args.out.stat().st_size, "epoch": run_meta["epoch"]}))
+
+
+def network_name(model) -> str:
+    """The architecture in words for the card and the tables: DFNet, or the variant around it."""
+    params = f"{count_parameters(model):,} parameters, input convention 'metres'"
+    if isinstance(model, GatedHeightDFNet):
+        c = model.settings
+        return (f"GatedHeightDFNet (transcg.model): the DFNet (TransCG) backbone with a 2-channel last conv, "
+                f"target {c.target}{f' (h_max {c.h_max_m} m)' if c.target == 'height' else ''}, "
+                f"transparency gate {'on' if c.gate else 'off'}; {params}")
+    suffix = ", residual" if model.config.get("residual") else ""
+    return f"DFNet (TransCG){suffix}, {params}"
 
 
 def _data(root: Path) -> dict:

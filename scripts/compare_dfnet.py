@@ -1,0 +1,94 @@
+#!/usr/bin/env python
+"""Score depth-completion weights against the raw sensor on the same frames: the glass, the whole
+image, and where the completion is worse than raw (docs/dfnet.md#gated-height-dfnet).
+
+    python scripts/compare_dfnet.py --data-root data/cmp-trials --split val \\
+        --weights runs/cmp-a/best.safetensors runs/cmp-c/best.safetensors
+
+Per set of weights (fp32 eager, intrinsics of each frame passed to a GatedHeightDFNet), on every
+frame of the split at the working size: glass RMSE / MAE (transparent mask ∩ valid ground truth, per
+image then averaged, as Table II), whole-image RMSE (every valid ground-truth pixel), and "worse
+than raw": the share of pixels where raw depth was valid and the completion's error exceeds raw's
+by more than ``--margin`` (1 cm), over the whole image and off the glass. One row per weights file,
+the raw sensor's first; the last line is JSON.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from transcg.cli import cli_errors
+from transcg.metrics import MetricAccumulator
+from transcg.model import load_dfnet
+from transcg.train import model_inputs
+from transcg.training_data import TransCGDataset
+
+
+def _frames(args):
+    ds = TransCGDataset(args.data_root, split=args.split, cameras=tuple(args.cameras), augment=False,
+                        val_fraction=args.val_fraction, loss_region="all",
+                        with_plane=False)
+    n = len(ds) if args.max_samples is None else min(len(ds), args.max_samples)
+    return [ds[i] for i in range(n)]
+
+
+def _score(predict, frames, margin: float) -> dict:
+    glass, whole = MetricAccumulator(), MetricAccumulator()
+    worse, worse_off, counted, counted_off = 0, 0, 0, 0
+    for f in frames:
+        pred = predict(f)
+        gt, raw, mask, valid = f["depth_gt"], f["depth"], f["depth_gt_mask"], f["zero_mask"]
+        glass.update(pred[None], gt[None], f["initial_loss_mask"][None])
+        whole.update(pred[None], gt[None], valid[None])
+        both = valid & (raw > 0)
+        bad = both & ((pred - gt).abs() > (raw - gt).abs() + margin)
+        worse, counted = worse + int(bad.sum()), counted + int(both.sum())
+        worse_off, counted_off = worse_off + int((bad & ~mask).sum()), counted_off + int((both & ~mask).sum())
+    g, w = glass.compute(), whole.compute()
+    return {"glass_rmse": g["rmse"], "glass_mae": g["mae"], "whole_rmse": w["rmse"], "whole_mae": w["mae"],
+            "worse_than_raw": worse / max(counted, 1), "worse_than_raw_off_glass": worse_off / max(counted_off, 1),
+            "frames": len(frames)}
+
+
+def _predictor(path: Path):
+    model = load_dfnet(path).eval()
+
+    @torch.no_grad()
+    def predict(f):
+        batch = {k: v[None] for k, v in f.items()}
+        return model(batch["rgb"], batch["depth"], **model_inputs(model, batch))[0].float()
+
+    return predict
+
+
+@cli_errors
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data-root", required=True)
+    p.add_argument("--weights", type=Path, nargs="+", required=True)
+    p.add_argument("--split", default="val", choices=("train", "val", "test"))
+    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--cameras", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--max-samples", type=int, default=None)
+    p.add_argument("--margin", type=float, default=0.01, help="metres by which an error must exceed raw's")
+    p.add_argument("--threads", type=int, default=None)
+    args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    frames = _frames(args)
+    rows = {"raw": _score(lambda f: f["depth"], frames, args.margin)}
+    for path in args.weights:
+        rows[str(path)] = _score(_predictor(path), frames, args.margin)
+    print(f"{'depth':<48} {'glass RMSE':>10} {'glass MAE':>9} {'whole RMSE':>10} {'worse>raw':>9} {'off glass':>9}")
+    for name, r in rows.items():
+        print(f"{name[-48:]:<48} {r['glass_rmse']:>10.4f} {r['glass_mae']:>9.4f} {r['whole_rmse']:>10.4f} "
+              f"{100 * r['worse_than_raw']:>8.2f}% {100 * r['worse_than_raw_off_glass']:>8.2f}%")
+    print(json.dumps({"data_root": args.data_root, "split": args.split, "rows": rows},
+                     default=lambda v: float(v) if isinstance(v, np.floating) else str(v)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The standing DFNet job (docs/dfnet.md#the-standing-job): generate a trials-like dataset, then train
+# the GatedHeightDFNet on it; both resume from what they have written, so the same command continues
+# the job after an interruption or in the next session.
+#
+#   scripts/standing_job.sh            # in the foreground
+#   make standing-job                  # in the background, detached (survives the shell), log in $RUN/job.log
+#
+# Low priority and one thread (nice 19, OMP_NUM_THREADS=1): the machine is shared. One copy at a time
+# (a lock in $RUN). The training data must be rendered the way the trials render (issue 27), so the
+# generation waits for the denoised RGB commit ("render: denoised RGB"); STANDING_FORCE=1 skips that check.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+DATA=${STANDING_DATA:-data/standing-trials}
+RUN=${STANDING_RUN:-runs/standing}
+SCENES=${STANDING_SCENES:-12}
+PERSPECTIVES=${STANDING_PERSPECTIVES:-2}
+SEED=${STANDING_SEED:-11}
+PY=.venv/bin/python
+export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl PYOPENGL_PLATFORM=egl
+
+mkdir -p "$RUN"
+exec 9>"$RUN/.lock"
+if ! flock -n 9; then
+  echo "error: another standing job holds $RUN/.lock" >&2
+  exit 1
+fi
+
+if [ "${STANDING_FORCE:-0}" != 1 ] && ! git log --oneline | grep -qi "render: denoised rgb"; then
+  echo "error: the denoised-RGB render change has not landed (git log has no 'render: denoised RGB');" \
+       "the training views must be rendered as the trials render them. STANDING_FORCE=1 overrides." >&2
+  exit 1
+fi
+
+echo "$(date -u +%FT%TZ) standing job: generation of $DATA ($SCENES scenes x $PERSPECTIVES views, seed $SEED)"
+nice -n 19 "$PY" scripts/generate_dataset.py --preset trials --scenes "$SCENES" --perspectives "$PERSPECTIVES" \
+  --seed "$SEED" --workers 1 --out "$DATA"
+
+echo "$(date -u +%FT%TZ) standing job: training in $RUN (resumes from $RUN/checkpoints)"
+nice -n 19 "$PY" scripts/train_dfnet.py --config scripts/standing_job.json --data-root "$DATA" --out-dir "$RUN" \
+  --cache-dir "$RUN/cache" --threads 1 --num-workers 1 --no-progress
+echo "$(date -u +%FT%TZ) standing job: done (the schedule in scripts/standing_job.json is complete)"
