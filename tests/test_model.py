@@ -478,3 +478,15 @@ def test_gate_bce_trains_the_gate_towards_the_mask():
     assert (logit.grad[mask] < 0).all() and (logit.grad[~mask] > 0).all()
     assert mask_bce(torch.where(mask, 20.0, -20.0), mask).item() < 1e-6
     assert "loss_mask" not in DFNetLoss(LossConfig(beta=0.0))({"depth": batch["depth_gt"], "mask_logit": logit}, batch)[1]
+
+
+def test_gate_cutoff_keeps_the_sensor_depth_exactly_where_the_gate_is_low():
+    depth, intr, _, _ = _table_scene(1)
+    net = GatedHeightDFNet(GatedHeightConfig(**SMALL, gate_cutoff=0.1)).eval()  # gate_bias −3: m ≈ 0.047
+    with torch.no_grad():
+        parts = net(torch.rand(1, 3, 48, 64), depth, intr, return_parts=True)
+        assert torch.equal(parts["depth"], parts["base"])
+        _set_output(net, value_bias=0.0, gate_bias=-1.0)  # m ≈ 0.27: blended
+        assert not torch.equal(net(torch.rand(1, 3, 48, 64), depth, intr), parts["base"])
+    with pytest.raises(ValueError, match="gate_cutoff"):
+        GatedHeightConfig(gate_cutoff=1.0)

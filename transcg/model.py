@@ -392,6 +392,8 @@ class GatedHeightConfig:
         h_max_m: the largest height ``target="height"`` can predict, metres.
         gate_bias: the gate logit's initial bias: −3 gives m ≈ 0.05, so that an untrained network
             returns nearly the sensor's depth.
+        gate_cutoff: a gate below this is 0 (the sensor's depth exactly): a soft gate of a few
+            percent off the glass blends centimetres of the prediction into every pixel.
         default_intrinsics: (fx/W, fy/H, cx/W, cy/H) for callers that pass no intrinsics.
     """
 
@@ -402,6 +404,7 @@ class GatedHeightConfig:
     gate: bool = True
     h_max_m: float = 0.3
     gate_bias: float = -3.0
+    gate_cutoff: float = 0.0
     default_intrinsics: tuple[float, float, float, float] = D435_NORMALISED
 
     def __post_init__(self):
@@ -409,6 +412,8 @@ class GatedHeightConfig:
             raise ValueError(f"GatedHeightConfig.target must be one of {TARGETS}, got {self.target!r}")
         if not self.h_max_m > 0:
             raise ValueError(f"GatedHeightConfig.h_max_m must be > 0 m, got {self.h_max_m}")
+        if not 0.0 <= self.gate_cutoff < 1.0:
+            raise ValueError(f"GatedHeightConfig.gate_cutoff must be in [0, 1), got {self.gate_cutoff}")
         if min(self.hidden, self.num_layers, self.growth) < 1:
             raise ValueError("GatedHeightConfig: hidden, num_layers and growth must be >= 1")
         if len(self.default_intrinsics) != 4 or min(self.default_intrinsics) <= 0:
@@ -495,6 +500,8 @@ class GatedHeightDFNet(nn.Module):
             out = parts["prediction"]
         else:
             gate = torch.sigmoid(logit)
+            if self.settings.gate_cutoff > 0:
+                gate = torch.where(gate < self.settings.gate_cutoff, torch.zeros_like(gate), gate)
             out = base * (1.0 - gate) + gate * parts["prediction"]
         if not return_parts:
             return out
