@@ -111,8 +111,9 @@ def test_the_old_rule_is_found_and_migrated_to_the_same_bytes(dataset, tmp_path)
     assert not report.ok and report.agreement[1] < 0.8
     assert any("camera 1 (D435)" in p and "not in its frame" in p for p in report.problems)
     assert any("camera 2" in p and CAMERA_TRANSFORM_FILE in p for p in report.problems)
-    with pytest.raises(OldPoseFrameError, match="sim.generate.migrate"):
+    with pytest.raises(OldPoseFrameError, match="sim.generate.migrate") as refused:
         generate(root, POSE_MICRO, workers=1, progress=False)
+    assert isinstance(refused.value, ValueError), "scripts print it as one error: line (transcg.cli)"
 
     result = migrate_poses(root)
     assert result["scenes"] == 2 and min(result["check"].values()) >= 0.95

@@ -39,8 +39,9 @@ class ManifestMismatchError(RuntimeError):
     """The output folder holds a dataset generated with other settings."""
 
 
-class OldPoseFrameError(ManifestMismatchError):
-    """The output folder holds a dataset whose poses were written under the old rule."""
+class OldPoseFrameError(ManifestMismatchError, ValueError):
+    """The output folder holds a dataset whose poses were written under the old rule (a ValueError
+    too, so that the scripts report it, with the migration command, in one line)."""
 
 
 def _stored_config(values) -> GeneratorConfig | None:
