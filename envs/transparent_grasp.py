@@ -13,7 +13,8 @@ from grasping.robot_model import GRASP_HEIGHT_M
 from envs.action_check import check_action
 from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from grasping.execute import GraspOutcome
-from grasping.trials import AttemptResult, ProtocolState, TrialConfig
+from grasping.trials import PLUGIN_ERROR_CHOICES, AttemptResult, ProtocolState, TrialConfig
+from transcg.plugins import PluginFailure
 
 #: Action layout (11 float32): position (3), approach axis (3), closing axis (3), width, depth.
 ACTION_SIZE = 11
@@ -54,7 +55,9 @@ class TransparentGraspEnv(gym.Env):
     in metres, 0 = no measurement; ``intrinsics`` (3, 3) float64; ``camera_pose`` (4, 4) float64
     ``T_world_cam`` (OpenCV camera axes; world z up, table top at z = 0). With
     ``include_ground_truth=True`` also ``depth_gt`` (H, W) float32 metres and ``mask`` (H, W)
-    uint8 (1 = transparent object) (simulation only).
+    uint8 (1 = transparent object) (simulation only). With ``depth=SPEC`` also ``depth_completed``
+    (H, W) float32 metres: what that depth source makes of the frame (``raw``, ``inpaint``,
+    ``dfnet``, ``gt``, ``degraded:...`` or a user's plug-in ``MODULE:FACTORY``, ``transcg.plugins``).
 
     **Action** (``Box(11,)`` float32), one grasp in the GraspNet convention, expressed in the
     camera frame (``action_frame="camera"``, default) or the world frame (``"world"``):
@@ -68,7 +71,10 @@ class TransparentGraspEnv(gym.Env):
     **Reward**: 1.0 when the grasp lifts an object (it is then removed from the table), else 0.
     ``info``: ``kind`` (``success | unreachable | collision | empty | slipped | invalid``, and
     ``unsafe`` on the real robot), ``success``, ``target`` (object aimed at), ``removed``, ``lost``,
-    ``remaining``, ``attempts``, ``failures`` (per object), ``end_reason``.
+    ``peak_force_n`` and ``contacts`` (the robot's contacts, ``;``-separated), ``remaining``,
+    ``attempts``, ``failures`` (per object), ``end_reason``; ``plugin_error`` (a message) when the
+    ``depth`` plug-in failed on this observation: its ``depth_completed`` is then all 0, and with
+    ``on_plugin_error="stop"`` the step is truncated (a failure at ``reset`` raises).
 
     **Invalid actions** raise :class:`envs.action_check.InvalidActionError` (a ValueError naming the
     element and its bound) before anything moves: outside ``action_space`` (checked with
@@ -86,7 +92,9 @@ class TransparentGraspEnv(gym.Env):
     dataset-like count, int or (lo, hi)); ``object_names``; ``opaque`` (add distractors);
     ``objects_dir`` (user meshes); ``include_ground_truth``; ``max_steps``; ``max_failures``;
     ``action_frame``; ``real_config`` (path, real backend) and ``execute`` (real; default dry run);
-    ``render_mode`` None|"rgb_array" (the camera image of the current state).
+    ``render_mode`` None|"rgb_array" (the camera image of the current state); ``depth`` (a depth
+    spec, see above), ``on_plugin_error`` continue|stop, ``device`` (torch device of ``depth``).
+    Visual logs of every step: ``envs.rerun_env.RerunRecorder(env, "steps.rrd")``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
@@ -96,7 +104,8 @@ class TransparentGraspEnv(gym.Env):
                  image_size=SIM_IMAGE_SIZE, num_objects=None, object_names=None, opaque: bool = False,
                  objects_dir=None, include_ground_truth: bool = False, max_steps: int = 24,
                  max_failures: int = 3, action_frame: str = "camera", real_config=None,
-                 execute: bool = False, render_mode: str | None = None):
+                 execute: bool = False, render_mode: str | None = None, depth: str | None = None,
+                 on_plugin_error: str = "continue", device: str | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if action_frame not in ("camera", "world") or max_steps < 1:
@@ -107,6 +116,9 @@ class TransparentGraspEnv(gym.Env):
         self.trial_config = TrialConfig(max_failures=max_failures)
         if backend == "real" and self.include_ground_truth:
             raise ValueError("include_ground_truth is available with backend='sim' only")
+        if on_plugin_error not in PLUGIN_ERROR_CHOICES:
+            raise ValueError(f"on_plugin_error must be one of {PLUGIN_ERROR_CHOICES}, got {on_plugin_error!r}")
+        self.on_plugin_error, self.depth_source = on_plugin_error, _depth_source(depth, device)
         self.backend, size = backend_from_options(
             backend, camera=camera, scene_type=scene_type, split=split, engine=engine, quality=quality,
             image_size=tuple(image_size), num_objects=num_objects, object_names=object_names,
@@ -114,6 +126,7 @@ class TransparentGraspEnv(gym.Env):
         self.observation_space = self._observation_space(size)
         self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
         self.state, self.steps, self._frame = None, 0, None
+        self._plugin_error = ""
         self._ended = False
 
     def _observation_space(self, size) -> spaces.Dict:
@@ -125,6 +138,8 @@ class TransparentGraspEnv(gym.Env):
         if self.include_ground_truth:
             obs["depth_gt"] = spaces.Box(0.0, np.inf, (h, w), np.float32)
             obs["mask"] = spaces.Box(0, 1, (h, w), np.uint8)
+        if self.depth_source is not None:
+            obs["depth_completed"] = spaces.Box(0.0, np.inf, (h, w), np.float32)
         return spaces.Dict(obs)
 
     def _observe(self) -> dict:
@@ -137,18 +152,28 @@ class TransparentGraspEnv(gym.Env):
         if self.include_ground_truth:
             obs["depth_gt"] = np.array(f.extras["depth_gt"], dtype=np.float32, copy=True)
             obs["mask"] = np.array(f.extras["mask"], dtype=np.uint8, copy=True)
+        self._plugin_error = ""
+        if self.depth_source is not None:
+            try:
+                obs["depth_completed"] = np.array(self.depth_source(f, self.steps), dtype=np.float32, copy=True)
+            except PluginFailure as err:  # reported in info; the episode goes on unless told to stop
+                self._plugin_error = str(err)
+                obs["depth_completed"] = np.zeros(f.depth_m.shape, np.float32)
         return obs
 
     def _info(self, result=None) -> dict[str, Any]:
         s = self.state
         info = {"remaining": s.remaining(), "attempts": s.attempts, "failures": dict(s.failures),
                 "end_reason": s.end_reason() or ""}
+        if self._plugin_error:
+            info["plugin_error"] = self._plugin_error
         if result is not None:
             o = result.outcome
             info.update(kind=o.kind, success=bool(o.success), stage=str(o.details.get("stage", "")),
                         target=-1 if result.target is None else int(result.target),
                         removed=-1 if result.removed is None else int(result.removed),
-                        lost=tuple(result.lost))
+                        lost=tuple(result.lost), peak_force_n=float(o.details.get("peak_force_n", 0.0)),
+                        contacts=";".join(o.details.get("contacts", ())))
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -156,7 +181,10 @@ class TransparentGraspEnv(gym.Env):
         self.backend.reset(int(self.np_random.integers(0, 2**31 - 1)))
         self.state, self.steps = ProtocolState(self.backend.objects(), self.trial_config), 0
         self._ended = False
-        return self._observe(), self._info()
+        obs = self._observe()
+        if self._plugin_error and self.on_plugin_error == "stop":
+            raise PluginFailure(self._plugin_error)
+        return obs, self._info()
 
     def step(self, action):
         if self.state is None:
@@ -176,8 +204,15 @@ class TransparentGraspEnv(gym.Env):
         reason = self.state.end_reason()
         terminated = reason in ("clear", "failed")
         truncated = not terminated and (reason is not None or self.steps >= self.max_steps)
+        obs = self._observe()
+        truncated = truncated or (not terminated and bool(self._plugin_error) and self.on_plugin_error == "stop")
         self._ended = terminated or truncated
-        return self._observe(), float(result.outcome.success), terminated, truncated, self._info(result)
+        return obs, float(result.outcome.success), terminated, truncated, self._info(result)
+
+    @property
+    def frame(self):
+        """The ``grasping.device_protocols.Frame`` of the latest observation (what an action is planned on)."""
+        return self._frame
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -187,3 +222,12 @@ class TransparentGraspEnv(gym.Env):
     def close(self):
         if getattr(self, "backend", None) is not None:
             self.backend.close()
+
+
+def _depth_source(spec: str | None, device: str | None):
+    """The ``depth=`` observation's source (``grasping.depth_sources.FrameDepth``), or ``None``."""
+    if spec is None:
+        return None
+    from grasping.depth_sources import FrameDepth, build_completion
+
+    return FrameDepth(build_completion(spec, device=device))

@@ -258,3 +258,44 @@ def test_example_plugin_through_a_tiny_grasp_trial(tmp_path):
     total = results["total"]
     assert total["num_attempts"] >= 1 and total["num_objects"] == 2
     assert all(a["kind"] != "plugin_error" for a in data["experiments"][0]["attempt_list"])
+
+
+ENV = dict(image_size=(64, 36), quality="preview", scene_type="isolated", num_objects=1, camera="ideal")
+
+
+def test_the_gym_env_takes_a_plugin_as_its_depth_source():
+    pytest.importorskip("mitsuba")
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers TransparentGrasp-v0)
+    from grasping.depth_sources import inpaint_depth
+
+    env = gym.make("TransparentGrasp-v0", depth=f"{EXAMPLE}:make_completion", device="cpu", **ENV)
+    try:
+        obs, info = env.reset(seed=3)
+        assert env.observation_space.contains(obs) and "plugin_error" not in info
+        np.testing.assert_array_equal(obs["depth_completed"], inpaint_depth(obs["depth"]))  # zero correction
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("choice", ["continue", "stop"])
+def test_a_plugin_failing_in_the_gym_env_is_reported(plugin_file, choice):
+    pytest.importorskip("mitsuba")
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    # call 1 is the load's check, call 2 the reset's observation, call 3 the step's
+    env = gym.make("TransparentGrasp-v0", depth=f"{plugin_file}:make,fail_after=2", on_plugin_error=choice,
+                   action_frame="world", **ENV)
+    try:
+        obs, info = env.reset(seed=3)
+        assert obs["depth_completed"].max() > 0 and "plugin_error" not in info
+        action = np.array([0, 0, 0.05, 0, 0, -1, 0, 1, 0, 0.05, 0.0], np.float32)
+        obs, _, terminated, truncated, info = env.step(action)
+        assert "cuda out of memory" in info["plugin_error"] and obs["depth_completed"].max() == 0
+        assert env.observation_space.contains(obs)
+        assert truncated == (choice == "stop") or terminated
+    finally:
+        env.close()

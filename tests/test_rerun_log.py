@@ -230,3 +230,33 @@ def test_grasp_trials_rerun_records_a_simulated_run(tmp_path):
                                D435.scaled_K(320, 180), rtol=1e-6)
     kinds = [r["TextLog:text"][0].split(":")[0] for r in rows["/gt/outcome"]]
     assert kinds == [a["kind"] for a in results["experiments"][0]["attempt_list"]]
+
+
+def test_the_env_wrapper_logs_every_step(tmp_path):
+    pytest.importorskip("mitsuba")
+    pytest.importorskip("rerun")
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers TransparentGrasp-v0)
+    from envs.rerun_env import RerunRecorder
+
+    env = RerunRecorder(gym.make("TransparentGrasp-v0", image_size=(64, 36), quality="preview", scene_type="isolated",
+                                 num_objects=1, camera="ideal", action_frame="world", depth="inpaint", max_steps=2),
+                        tmp_path / "env.rrd")
+    kinds = []
+    try:
+        env.reset(seed=3)
+        for _ in range(2):  # a grasp in the air above the table centre: it fails, the episode goes on
+            action = np.array([0, 0, 0.25, 0, 0, -1, 0, 1, 0, 0.05, 0.0], np.float32)
+            obs, _, terminated, truncated, info = env.step(action)
+            kinds.append(info["kind"])
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    rows = read_rrd(tmp_path / "env.rrd")
+    for entity in PER_ATTEMPT[:6] + ("outcome", "contact/peak_force_n", "world/grasp/chosen"):
+        assert f"/env/{entity}" in rows, entity
+    assert [r["TextLog:text"][0].split(":")[0] for r in rows["/env/outcome"]] == kinds
+    assert len(rows["/env/world/camera/image/rgb"]) == len(kinds)
+    assert "/env/world/objects/obj1" in rows
