@@ -41,13 +41,18 @@ class SettleConfig:
 
 @dataclass(frozen=True)
 class SettleResult:
-    """Final poses (list of 4×4 ``T_world_obj``), whether all came to rest, and the speeds."""
+    """Final poses (list of 4×4 ``T_world_obj``), whether all came to rest, and the speeds.
+
+    ``restless``: indices (into the specs) of the objects that had not been at rest for
+    ``quiet_time_s`` when the time ran out (empty when ``settled``).
+    """
 
     poses: list
     settled: bool
     time_s: float
     max_lin_vel_mps: float
     max_ang_vel_rps: float
+    restless: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -108,20 +113,22 @@ def settle(specs, poses, table_size_xy, config: SettleConfig | None = None) -> S
     model, data = build_world(specs, poses, table_size_xy)
     ids = _body_ids(model, len(specs))
     dt = model.opt.timestep
-    quiet, lin, ang = 0.0, np.inf, np.inf
+    # each object's time at rest; all of them >= quiet_time_s is the same as all at rest together
+    # for that long, and tells which objects keep moving when the time runs out
+    quiet, lin, ang = np.zeros(len(ids)), np.inf, np.inf
     chunk = max(1, int(round(0.02 / dt)))
     while data.time < config.max_time_s:
         mujoco.mj_step(model, data, nstep=chunk)
         vel = data.cvel[ids]  # [angular(3), linear(3)] at the body's frame origin
-        ang = float(np.max(np.linalg.norm(vel[:, :3], axis=1)))
-        lin = float(np.max(np.linalg.norm(vel[:, 3:], axis=1)))
-        at_rest = lin < config.lin_vel_tol_mps and ang < config.ang_vel_tol_rps
-        quiet = quiet + chunk * dt if at_rest else 0.0
-        if data.time >= config.min_time_s and quiet >= config.quiet_time_s:
+        ang_each, lin_each = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
+        ang, lin = float(np.max(ang_each)), float(np.max(lin_each))
+        at_rest = (lin_each < config.lin_vel_tol_mps) & (ang_each < config.ang_vel_tol_rps)
+        quiet = np.where(at_rest, quiet + chunk * dt, 0.0)
+        if data.time >= config.min_time_s and quiet.min() >= config.quiet_time_s:
             break
     out = [pos_quat_to_pose(data.xpos[b].copy(), data.xquat[b].copy()) for b in ids]
-    settled = quiet >= config.quiet_time_s
-    return SettleResult(out, settled, float(data.time), lin, ang)
+    restless = tuple(int(i) for i in np.flatnonzero(quiet < config.quiet_time_s))
+    return SettleResult(out, not restless, float(data.time), lin, ang, restless)
 
 
 def rest_report(specs, poses, table_size_xy, tol_m: float = 0.002) -> RestReport:
