@@ -16,8 +16,9 @@ import sys
 import numpy as np
 
 from envs.real.config import RealConfig
-from envs.real.errors import UnsafeMotionError
+from envs.real.errors import MissingDriverError, RealBackendError, UnsafeMotionError
 from envs.real.rig import real_rig
+from transcg.cli import cli_errors
 
 
 def check_rig(config: RealConfig) -> dict:
@@ -46,6 +47,9 @@ def check_rig(config: RealConfig) -> dict:
         }
 
 
+# a bad config (ValueError), a missing file (OSError), a driver that is not installed or a device
+# that does not answer: one `error:` line, as grasp_trials.py --backend real reports them
+@cli_errors(also=(MissingDriverError, RealBackendError))
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m envs.real", description=__doc__.splitlines()[0])
     parser.add_argument("config", help="real-hardware config file (.json, or .yaml with PyYAML)")

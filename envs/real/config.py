@@ -20,7 +20,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -321,13 +321,12 @@ class RealConfig:
         parts = {"arm": ArmConfig, "safety": SafetyLimits, "gripper": GripperConfig,
                  "camera": CameraConfig, "tracker": TrackerConfig, "cell": CellPoses}
         kwargs = dict(data)
+        for key in ("arm", "safety", "calibration_path"):
+            if kwargs.get(key) is None:
+                raise ValueError(f"config is missing the required key {key!r}")
         for key, cls in parts.items():
             if kwargs.get(key) is not None:
-                _check_keys(kwargs[key], cls, key)
-                kwargs[key] = cls(**kwargs[key])
-        for key in ("arm", "safety", "calibration_path"):
-            if key not in kwargs:
-                raise ValueError(f"config is missing the required key {key!r}")
+                kwargs[key] = _section(kwargs[key], cls, key)
         calib = Path(kwargs["calibration_path"])
         if base_dir is not None and not calib.is_absolute():
             calib = base_dir / calib
@@ -342,12 +341,30 @@ class RealConfig:
         if path.suffix in (".yaml", ".yml"):
             from envs.real.calibration import yaml_module
 
-            data = yaml_module().safe_load(text)
+            yaml = yaml_module()
+            try:
+                data = yaml.safe_load(text)
+            except yaml.YAMLError as err:
+                raise ValueError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from None
         else:
-            data = json.loads(text)
+            try:
+                data = json.loads(text)
+            except json.JSONDecodeError as err:
+                raise ValueError(f"{path} is not valid JSON: {err}") from None
         if not isinstance(data, dict):
             raise ValueError(f"{path}: a config file must hold a mapping, got {type(data).__name__}")
         return RealConfig.from_dict(data, execute=execute, base_dir=path.parent)
+
+
+def _section(data: dict, cls, where: str):
+    """``cls(**data)`` for the config section ``where``; a missing required field is a ValueError
+    naming it (the dataclass's own TypeError names neither the section nor the file's key)."""
+    _check_keys(data, cls, where)
+    required = [f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING]
+    missing = [name for name in required if name not in data]
+    if missing:
+        raise ValueError(f"{where}: missing the required keys {missing}")
+    return cls(**data)
 
 
 def _check_keys(data: dict, cls, where: str) -> None:
