@@ -43,7 +43,7 @@ def _default_variants() -> list[str]:
 def main(argv=None) -> None:
     args = _parse(argv)
     if args.repeats < 1:
-        raise SystemExit("--repeats must be >= 1")
+        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
     if args.worker:
         from sim.render.bench import bench_variant
 

@@ -67,6 +67,8 @@ def main(argv=None) -> None:
     parser.add_argument("--ir-size", type=image_size, default=(640, 360))
     parser.add_argument("--spp", type=int, default=4)
     args = parser.parse_args(argv)
+    if args.repeats < 1 or args.spp < 1:  # before minutes of rendering, not after (no median of nothing)
+        raise ValueError(f"--repeats and --spp must be >= 1, got {args.repeats} and {args.spp}")
     res = run(args.sensors, args.sizes, args.repeats, args.ir_size, args.spp)
     cols = ["s_per_capture", "cpu_s_per_capture", "photon_pass_s", "camera_pass_s", "matching_s", "reprojection_s", "tracing_s",
             "references_s", "opaque_missing", "opaque_rel_err", "glass_missing", "glass_wrong", "glass_correct"]
