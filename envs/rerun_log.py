@@ -15,7 +15,7 @@ under a root (docs/visual_logs.md):
 <root>/world/camera/image/depth_planner   as a point cloud in 3D under the pinhole)
 <root>/world/camera/image/depth_gt
 <root>/world/camera/image/transparent_mask   segmentation (1 = transparent object)
-<root>/world/camera/image/d435_failure       segmentation with sim.sensors.failure.FailureCode labels
+<root>/world/camera/image/failure_labels     segmentation: sim.sensors.failure.FailureCode per pixel
 <root>/world/camera/cloud             the planner's cloud (camera frame)
 <root>/world/camera/grasps/candidates the top-k candidate grasps, as gripper boxes
 <root>/world/grasp/chosen             the chosen grasp (world frame), coloured by the outcome
@@ -143,9 +143,10 @@ def log_object_mesh(rec: Recording, root: str, key: int, name: str, vertices, fa
                       albedo_factor=colour), rr.TextDocument(str(name)))
 
 
-def log_object_pose(rec: Recording, root: str, key: int, T_world_obj) -> None:
-    """An object's pose ``T_world_obj`` (4×4)."""
-    rec.log(f"{root}/world/objects/obj{int(key)}", _transform(rec, T_world_obj))
+def log_object_pose(rec: Recording, root: str, key: int, T_world_obj, axes_m: float | None = None) -> None:
+    """An object's pose ``T_world_obj`` (4×4), with its axes drawn ``axes_m`` long if given."""
+    extra = () if axes_m is None else (rec.rr.TransformAxes3D(float(axes_m)),)
+    rec.log(f"{root}/world/objects/obj{int(key)}", _transform(rec, T_world_obj), *extra)
 
 
 def clear_object(rec: Recording, root: str, key: int) -> None:
@@ -180,7 +181,7 @@ def log_depth(rec: Recording, root: str, name: str, depth_m) -> None:
 def log_label_classes(rec: Recording, root: str) -> None:
     """Static: the class names and colours of the mask and of the failure labels."""
     rr = rec.rr
-    for entity, classes in (("transparent_mask", MASK_CLASSES), ("d435_failure", FAILURE_CLASSES)):
+    for entity, classes in (("transparent_mask", MASK_CLASSES), ("failure_labels", FAILURE_CLASSES)):
         rec.log(f"{root}/world/camera/image/{entity}",
                 rr.AnnotationContext([rr.AnnotationInfo(id=i, label=n, color=c) for i, n, c in classes]), static=True)
 
@@ -193,7 +194,7 @@ def log_labels(rec: Recording, root: str, mask=None, failure=None) -> None:
         rec.log(f"{root}/world/camera/image/transparent_mask",
                 rr.SegmentationImage((np.asarray(mask) > 0).astype(np.uint8), opacity=0.5))
     if failure is not None:
-        rec.log(f"{root}/world/camera/image/d435_failure",
+        rec.log(f"{root}/world/camera/image/failure_labels",
                 rr.SegmentationImage(np.asarray(failure, np.uint8), opacity=0.5))
 
 

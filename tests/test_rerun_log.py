@@ -155,7 +155,7 @@ def test_scripted_run_logs_every_kind_once_per_attempt(tmp_path):
     assert len(exp.attempts) == 2
     rows = read_rrd(tmp_path / "run.rrd")
     root = "/my_plugin"
-    for entity in PER_ATTEMPT + ("world/camera/image/transparent_mask", "world/camera/image/d435_failure"):
+    for entity in PER_ATTEMPT + ("world/camera/image/transparent_mask", "world/camera/image/failure_labels"):
         assert len(rows.get(f"{root}/{entity}", [])) == 2, entity
     assert len(rows[f"{root}/world/grasp/chosen"]) == 4  # planned, then recoloured by the outcome
     # the arm: its pose at each plan, then every 0.05 s of the 1 s motion (21 samples of 100 calls)
@@ -188,7 +188,7 @@ def test_scripted_run_values_round_trip(tmp_path):
     np.testing.assert_allclose(np.reshape(pinhole["Pinhole:image_from_camera"][0], (3, 3)).T, K, rtol=1e-6)
     assert pinhole["Pinhole:resolution"] == [[64.0, 48.0]]
     assert sum(first("world/camera/image/transparent_mask")["SegmentationImage:buffer"][0]) == 100  # the hole
-    failure = np.array(first("world/camera/image/d435_failure")["SegmentationImage:buffer"][0])
+    failure = np.array(first("world/camera/image/failure_labels")["SegmentationImage:buffer"][0])
     assert np.bincount(failure, minlength=6)[[1, 2]].tolist() == [64 * 48 - 100, 100]  # correct, missing
     assert len(first("world/camera/cloud")["Points3D:positions"]) == 50
     boxes = first("world/camera/grasps/candidates")
@@ -216,7 +216,7 @@ def test_grasp_trials_rerun_records_a_simulated_run(tmp_path):
     n = results["total"]["num_attempts"]
     assert n >= 1 and len(list((tmp_path / "strip").glob("*.png"))) == n  # the PNG strips are kept
     rows = read_rrd(path)
-    for entity in PER_ATTEMPT + ("world/camera/image/transparent_mask", "world/camera/image/d435_failure"):
+    for entity in PER_ATTEMPT + ("world/camera/image/transparent_mask", "world/camera/image/failure_labels"):
         assert len(rows.get(f"/gt/{entity}", [])) == n, entity
     assert {f"/gt/world/objects/obj{k}" for k in (1, 2)} <= set(rows)
     # the arm through the motion: many samples per attempt, starting at home
@@ -260,3 +260,44 @@ def test_the_env_wrapper_logs_every_step(tmp_path):
     assert [r["TextLog:text"][0].split(":")[0] for r in rows["/env/outcome"]] == kinds
     assert len(rows["/env/world/camera/image/rgb"]) == len(kinds)
     assert "/env/world/objects/obj1" in rows
+
+
+def test_view_dataset_records_samples_with_meshes_at_their_poses(tmp_path):
+    pytest.importorskip("rerun")
+    import trimesh
+
+    from transcg.layout import DatasetWriter
+
+    w, h = 64, 48
+    root = tmp_path / "data"
+    writer = DatasetWriter(root, image_size=(w, h))
+    T_cam_obj = np.eye(4)
+    T_cam_obj[:3, 3] = (0.01, -0.02, 0.6)
+    for pid in range(3):
+        gt = np.full((h, w), 0.8, np.float32)
+        mask = np.zeros((h, w), bool)
+        mask[10:30, 20:40] = True
+        raw = np.where(mask, 0.0, gt).astype(np.float32)
+        normals = np.broadcast_to(np.array([0, 0, -1], np.float32), (h, w, 3))
+        writer.write_sample(1, pid, 1, np.zeros((h, w, 3), np.uint8), raw, gt, mask, normals, {7: T_cam_obj})
+    writer.write_scene_metadata(1, "isolated", "test", [7], valid={1: [0, 1, 2], 2: []})
+    writer.finalize()
+    (root / "models").mkdir()
+    trimesh.creation.box((0.05, 0.05, 0.1)).export(root / "models" / "007_box.obj")
+
+    summary = load_script("view_dataset").main([str(root), "--cameras", "1", "--max-views", "2",
+                                                "--out", str(tmp_path / "ds.rrd")])
+    assert summary == {"samples": 2, "scenes": [1], "meshes": 1}
+    rows = read_rrd(tmp_path / "ds.rrd")
+    for entity in ("world/camera/image", "world/camera/image/rgb", "world/camera/image/depth_raw",
+                   "world/camera/image/depth_gt", "world/camera/image/transparent_mask"):
+        assert len(rows.get(f"/d435/{entity}", [])) == 2, entity
+    obj = rows["/d435/world/objects/obj7"]
+    meshes = [r for r in obj if "Mesh3D:vertex_positions" in r]
+    assert len(meshes) == 1 and len(meshes[0]["Mesh3D:vertex_positions"]) == 8  # a box, logged once
+    poses = [r for r in obj if "Transform3D:translation" in r]
+    assert len(poses) == 2  # its pose in each view
+    np.testing.assert_allclose(poses[0]["Transform3D:translation"][0], T_cam_obj[:3, 3], atol=1e-6)
+    depth = rows["/d435/world/camera/image/depth_gt"][0]
+    assert np.frombuffer(bytes(depth["DepthImage:buffer"][0]), np.uint16)[0] == 800
+    assert [r["view"] for r in rows["/d435/world/camera/image/rgb"]] == [0, 1]
