@@ -27,7 +27,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from grasping.device_protocols import MotionResult, Rig
-from grasping.grasp_group import Grasp, approach_offset
+from grasping.grasp_group import Grasp, approach_offset, rotation_angles
 
 KINDS = ("success", "unreachable", "collision", "empty", "slipped")
 
@@ -114,7 +114,7 @@ def tcp_goal(rig: Rig, grasp: Grasp, pregrasp_m: float) -> np.ndarray | None:
         if isinstance(rig.arm, ReachCheck) and not (
                 rig.arm.reachable(T_base) and rig.arm.reachable(T_base @ approach_offset(-pregrasp_m))):
             continue
-        turn = np.arccos(np.clip((np.trace(R_now.T @ T_base[:3, :3]) - 1) / 2, -1, 1))
+        turn = float(rotation_angles(R_now, T_base[:3, :3]))
         options.append((turn, T))
     return min(options, key=lambda o: o[0])[1] if options else None
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from grasping.robot_model import GRASP_HEIGHT_M
-from transcg.geometry import make_pose
+from transcg.geometry import make_pose, rotation_angles  # rotation_angles: re-exported, used by the NMS
 from transcg.io import atomic_save_npy
 
 ROW_SIZE = 17
@@ -33,12 +33,6 @@ OBJECT_ID = 16
 
 class GraspGroupError(ValueError):
     """A grasp array or file does not have the (N, 17) layout."""
-
-
-def rotation_angles(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """Geodesic angle (rad) between rotations, broadcast over leading axes of (..., 3, 3) arrays."""
-    trace = np.einsum("...ij,...ij->...", R_a, R_b)
-    return np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0))
 
 
 def approach_offset(d_m: float) -> np.ndarray:

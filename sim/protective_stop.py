@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from transcg.geometry import vector_angles
+
 
 @dataclass(frozen=True)
 class ProtectiveStopConfig:
@@ -53,7 +55,7 @@ def _object_id(body: str) -> int | None:
 
 
 def _tilt_deg(R0: np.ndarray, R1: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip(R0[:, 2] @ R1[:, 2], -1.0, 1.0))))
+    return float(np.degrees(vector_angles(R0[:, 2], R1[:, 2])))
 
 
 class ContactMonitor:

@@ -61,6 +61,17 @@ def test_pose_error_respects_symmetry_about_z():
     assert pose_error(T @ tilt, T, z_symmetry=0) == pytest.approx((3.0, 2.0), abs=1e-6)
 
 
+def test_small_pose_errors_keep_their_precision():
+    """Angles come from atan2(sin, cos), not arccos: a 1e-6° error is measured as 1e-6° (arccos of
+    its cosine, 1 − 1.5e-16, rounds to 1 and gives 0 or rounding noise of ~1e-6°)."""
+    T = random_pose(np.random.default_rng(5))
+    for axis in ("x", "z"):
+        tiny = make_pose(Rotation.from_euler(axis, 1e-6, degrees=True).as_matrix(), np.zeros(3))
+        assert pose_error(T @ tiny, T)[1] == pytest.approx(1e-6, rel=1e-6)
+    tilt = make_pose(Rotation.from_euler("x", 1e-6, degrees=True).as_matrix(), np.zeros(3))
+    assert pose_error(T @ tilt, T, z_symmetry=0)[1] == pytest.approx(1e-6, rel=1e-6)
+
+
 def test_combine_gt_depth_takes_objects_in_front_of_the_background():
     raw = np.array([[1.0, 1.0, 0.0, 0.5]], np.float32)
     obj = np.array([[0.8, 0.0, 0.7, 0.8]], np.float32)

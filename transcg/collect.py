@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from transcg.geometry import check_shape, invert_pose, make_pose, rotation_angle_deg
+from transcg.geometry import check_shape, invert_pose, make_pose, rotation_angle_deg, vector_angles
 
 
 def object_in_camera(T_cam_tracker: np.ndarray, T_tracker_marker: np.ndarray, T_marker_obj: np.ndarray) -> np.ndarray:
@@ -81,8 +81,7 @@ def pose_error(T_est: np.ndarray, T_true: np.ndarray, z_symmetry: int = 1) -> tu
     mm = 1000.0 * float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
     R_est, R_true = T_est[:3, :3], T_true[:3, :3]
     if z_symmetry == 0:
-        cos = float(np.clip(R_est[:, 2] @ R_true[:, 2], -1.0, 1.0))
-        return mm, float(np.degrees(np.arccos(cos)))
+        return mm, float(np.degrees(vector_angles(R_est[:, 2], R_true[:, 2])))
     angles = []
     for k in range(z_symmetry):
         a = 2 * np.pi * k / z_symmetry

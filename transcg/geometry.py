@@ -163,7 +163,35 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     return make_pose(np.stack([x, y, z], axis=1), eye)
 
 
+def vector_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles (rad, in [0, π]) between vectors, broadcast over leading axes of (..., 3) arrays.
+
+    ``atan2(|a×b|, a·b)``, not ``arccos`` of the normalised dot product: near 0 and π arccos turns
+    rounding noise of 1e-16 in the cosine into 1e-8 rad, which differs between CPUs; atan2 keeps
+    full relative precision everywhere, and needs no normalisation.
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+
+
+def rotation_angles(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+    """Geodesic angles (rad, in [0, π]) of the relative rotations R_aᵀ·R_b, broadcast over leading
+    axes of (..., 3, 3) arrays.
+
+    From ``atan2(sin θ, cos θ)``: cos θ = (tr R − 1)/2 and sin θ = |axial part of R|, with
+    R = R_aᵀ·R_b, rather than ``arccos`` of the cosine, which loses precision near 0 and π
+    (see :func:`vector_angles`).
+    """
+    R_a, R_b = np.asarray(R_a, dtype=np.float64), np.asarray(R_b, dtype=np.float64)
+    cos = (np.einsum("...ij,...ij->...", R_a, R_b) - 1.0) / 2.0
+
+    def rel(i, j):  # (R_aᵀ·R_b)[i, j], without forming the product
+        return np.einsum("...k,...k->...", R_a[..., :, i], R_b[..., :, j])
+
+    axial = np.stack([rel(2, 1) - rel(1, 2), rel(0, 2) - rel(2, 0), rel(1, 0) - rel(0, 1)], axis=-1) / 2.0
+    return np.arctan2(np.linalg.norm(axial, axis=-1), cos)
+
+
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """The angle in degrees of the relative rotation between two 3×3 rotation matrices."""
-    cos = (np.trace(np.asarray(R_a).T @ np.asarray(R_b)) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return float(np.degrees(rotation_angles(R_a, R_b)))

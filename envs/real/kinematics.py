@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from transcg.geometry import rotation_angles
+
 
 def check_rigid(T: np.ndarray, name: str, tol: float = 1e-5) -> np.ndarray:
     """Validate a 4×4 rigid transform and return it as ``float64``.
@@ -59,5 +61,4 @@ def vector_to_pose(vec) -> np.ndarray:
 def pose_distance(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
     """Translation (metres) and rotation (radians) between two 4×4 poses."""
     dt = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
-    cos = (np.trace(T_a[:3, :3].T @ T_b[:3, :3]) - 1.0) / 2.0
-    return dt, float(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return dt, float(rotation_angles(T_a[:3, :3], T_b[:3, :3]))
