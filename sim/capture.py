@@ -46,7 +46,7 @@ class CaptureConfig:
 
     Attributes:
         sensor: one of :data:`SENSORS`.
-        quality: the renderer's preset (``"default"`` 12 spp, ``"preview"`` 8 spp; RGB only: the
+        quality: the renderer's preset (``"default"`` 4 spp, ``"preview"`` 2 spp, both denoised; RGB only: the
             sensor models do not depend on it).
         image_size: (width, height) of the colour image and of every depth map (aligned to colour).
         ir_size: (width, height) of the D435 model's IR images; the generator's rule is

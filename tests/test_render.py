@@ -7,10 +7,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 import trimesh
+from scipy.ndimage import binary_dilation
 
 from sim.mitsuba_setup import ensure_variant
 from sim.objects import Material
-from sim.render import GroundTruth, RenderConfig, Renderer
+from sim.render import GroundTruth, RenderConfig, Renderer, linear_to_srgb8
 from sim.render.camera import sensor_dict
 from sim.scene import Light, PlacedObject, Scene, TableCover, fixed_view
 from transcg.geometry import D435, L515, intrinsic_matrix, look_at, make_pose, project
@@ -216,9 +217,9 @@ def test_bad_camera_input_raises():
 
 
 def test_stratified_spp_rounds_up_to_a_square():
-    assert RenderConfig().samples_per_pixel == 12
+    assert RenderConfig().samples_per_pixel == 4
     assert RenderConfig(spp=10, sampler="stratified").samples_per_pixel == 16
-    assert replace(RenderConfig(), quality="preview").samples_per_pixel == 8
+    assert replace(RenderConfig(), quality="preview").samples_per_pixel == 2
 
 
 def test_generated_scene_end_to_end_is_deterministic():
@@ -288,7 +289,7 @@ def _shadow_scene(plate_material):
         return (uu - c[0]) ** 2 + (vv - c[1]) ** 2 < r ** 2
 
     def renderer(integrator, spp=16):
-        cfg = RenderConfig(spp=spp, exposure=1.0, integrator=integrator, firefly_ratio=None)
+        cfg = RenderConfig(spp=spp, exposure=1.0, integrator=integrator, firefly_ratio=None, denoise=False)
         return Renderer(cfg, objects=objs)
 
     return renderer, scene, T, K, size, disc(uv[0], 4), disc(uv[1], 4)
@@ -334,3 +335,104 @@ def test_frosted_glass_passes_less_light_than_clear_glass_without_the_noise():
             path = renderer("path").render_linear(scene, T, K, size, seed=4).mean(axis=2)
             assert img[shadow].std() < 0.3 * path[shadow].std()
     assert means["opaque"] < 0.5 * means["frosted"] and means["frosted"] < 0.95 * means["clear"]
+
+
+def test_denoiser_features_come_from_the_same_samples():
+    """Albedo and normal AOVs of the transparent-shadow tracer: looking down at a plain cover the
+    albedo is the cover's colour and the normal world +z; on a glass ball the normal is the ball's
+    (first hit) and the albedo that of the cover seen through it; the radiance is that of the
+    render without features at the same seed."""
+    radius, xyz = 0.04, np.array([0.0, 0.0, 0.0])
+    grey = TableCover("plain", (0.6, 0.6, 0.6), (0.6, 0.6, 0.6), 0.2)
+    r = Renderer(RenderConfig(spp=4, exposure=1.0, denoise=False), objects=[_Obj(1, _sphere(radius, 4), GLASS)])
+    scene = _scene([_placed(1, xyz)], cover=grey)
+    size = (64, 48)
+    K = intrinsic_matrix(60.0, 60.0, 31.5, 23.5)
+    T = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.3])
+    color, albedo, normal = r.render_features(scene, T, K, size, seed=7)
+    plain, none_a, none_n = r.render_features(scene, T, K, size, seed=7, features=False)
+    assert none_a is None and none_n is None
+    np.testing.assert_allclose(color, plain, rtol=1e-5, atol=1e-6)
+    gt = r.render_ground_truth(scene, T, K, size)
+    cover = ~binary_dilation(gt.mask, iterations=2)  # clear of the ball's rim (mixed pixels)
+    assert abs(np.median(albedo[cover]) - 0.6) < 0.02  # the plain cover's linear colour
+    assert np.abs(albedo[cover] - 0.6).max() < 0.08  # (± the texture's grain)
+    np.testing.assert_allclose(normal[cover], np.broadcast_to([0, 0, 1.0], normal[cover].shape), atol=1e-3)
+    hit, _, n_cam = _ray_sphere(K, size, T, xyz + [0, 0, radius], radius)
+    inner = hit & gt.mask & (n_cam[..., 2] < -0.5)  # the ball's top, facing the camera
+    n_world = normal[inner] / np.linalg.norm(normal[inner], axis=-1, keepdims=True)
+    assert np.median((n_world * (n_cam[inner] @ T[:3, :3].T)).sum(-1)) > 0.99
+    # (1 - F)² of the two faces times the cover, plus a little reflected room.
+    assert 0.8 * 0.6 < np.median(albedo[inner]) < 1.05 * 0.6
+
+
+def _denoise_scene():
+    objs = [_Obj(1, _sphere(0.03, 4), GLASS), _Obj(2, _sphere(0.025, 4), Material("rough_dielectric", roughness=0.2)),
+            _Obj(3, _sphere(0.02, 3), Material("plastic", roughness=0.3, tint=(0.7, 0.2, 0.2), texture_seed=4),
+                 "distractor")]
+    placed = [_placed(1, [0.0, 0.0, 0.0]), _placed(2, [0.07, 0.02, 0.0]), _placed(3, [-0.06, 0.03, 0.0])]
+    return objs, _scene(placed)
+
+
+def test_denoised_low_spp_is_closer_to_the_reference_than_raw_also_on_glass():
+    """4 spp denoised by OIDN beats 4 spp raw against a 128-spp reference (8-bit sRGB), on the
+    whole image and more on the glass mask; the denoised image keeps its mean."""
+    objs, scene = _denoise_scene()
+    size = (80, 60)
+    K = intrinsic_matrix(90.0, 90.0, 39.5, 29.5)
+    T = look_at([0.0, -0.2, 0.3], [0.0, 0.0, 0.02])
+
+    def render(spp, denoise, seed):
+        cfg = RenderConfig(spp=spp, exposure=1.0, denoise=denoise)
+        return Renderer(cfg, objects=objs).render_linear(scene, T, K, size, seed=seed)
+
+    ref = render(128, False, 100)
+    raw, clean = render(4, False, 1), render(4, True, 1)
+    mask = Renderer(RenderConfig(), objects=objs).render_ground_truth(scene, T, K, size).mask
+    assert mask.sum() > 300
+
+    gain = Renderer(RenderConfig(), objects=objs).exposure_gain(ref)
+
+    def rmse(img, where):  # 8-bit sRGB, as the dataset stores it
+        a, b = (linear_to_srgb8(x * gain).astype(np.float64) for x in (img, ref))
+        return float(np.sqrt(np.mean((a - b)[where] ** 2)))
+
+    everywhere = np.ones_like(mask)
+    # Measured 17.7 vs 22.2 and 25.2 vs 40.6: the checker's edges keep the anti-aliasing error of
+    # 4 samples (the albedo has it too), the noise on and through the glass goes.
+    assert rmse(clean, everywhere) < 0.9 * rmse(raw, everywhere)
+    assert rmse(clean, mask) < 0.75 * rmse(raw, mask)
+    assert abs(clean.mean() / raw.mean() - 1.0) < 0.05
+    assert clean.dtype == np.float32 and clean.shape == (60, 80, 3) and clean.min() >= 0
+
+
+def test_denoised_render_is_deterministic_and_path_integrator_denoises_too():
+    objs, scene = _denoise_scene()
+    K = D435.scaled_K(64, 36)
+    T = fixed_view(20.0, 55.0, 0.4)
+    a, b = (Renderer(RenderConfig(spp=2, denoise=True), objects=objs).render_rgb(scene, T, K, (64, 36), seed=3)
+            for _ in range(2))
+    np.testing.assert_array_equal(a, b)  # same machine, same bytes (not pinned across CPUs)
+    p = Renderer(RenderConfig(spp=2, denoise=True, integrator="path"), objects=objs)
+    color, albedo, normal = p.render_features(scene, T, K, (64, 36), seed=3)
+    assert albedo.shape == normal.shape == (36, 64, 3) and albedo.max() <= 1.0 and normal.std() > 0.1
+    assert p.render_rgb(scene, T, K, (64, 36), seed=3).std() > 5
+
+
+def test_denoise_config_and_bad_input():
+    from sim.render.config import PRESETS
+    from sim.render.denoise import denoise
+
+    assert RenderConfig().denoised == PRESETS["default"][2]
+    assert RenderConfig(denoise=False).denoised is False and RenderConfig(denoise=True).denoised is True
+    with pytest.raises(ValueError, match="denoiser_quality"):
+        RenderConfig(denoiser_quality="ultra")
+    with pytest.raises(ValueError, match="denoise must be"):
+        RenderConfig(denoise="yes")
+    img = np.full((4, 5, 3), 0.5, np.float32)
+    with pytest.raises(ValueError, match="albedo must have"):
+        denoise(img, img[:3], img)
+    with pytest.raises(ValueError, match="color must be"):
+        denoise(img[..., 0], img, img)
+    with pytest.raises(ValueError, match="quality"):
+        denoise(img, img, img, quality="best")

@@ -73,35 +73,90 @@ def format_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def noise_study(configs=(("transparent_shadows", 12), ("transparent_shadows", 16), ("path", 64)),
-                size=(320, 180), reference_spp: int = 512, scene_seed: int = 3, scene_type: str = "cluttered",
-                repeats: int = 2) -> list[dict]:
-    """Image noise per (integrator, spp): RMSE to that integrator's own high-spp reference.
+def _reference(scene, T, K, size, integrator: str, spp: int, chunk_spp: int = 64) -> np.ndarray:
+    """A high-spp linear image, the mean of ``spp / chunk_spp`` renders (bounded wavefront memory)."""
+    chunks = max(1, -(-spp // chunk_spp))
+    r = Renderer(RenderConfig(spp=-(-spp // chunks), sampler="independent", integrator=integrator, exposure=1.0,
+                              denoise=False))
+    return np.mean([r.render_linear(scene, T, K, size, seed=10_000 + i) for i in range(chunks)], axis=0)
+
+
+def _edge_band(mask: np.ndarray, px: int = 2) -> np.ndarray:
+    """Pixels within ``px`` of the mask's boundary (both sides): the glass silhouettes."""
+    import cv2
+
+    kernel = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+    m = mask.astype(np.uint8)
+    return (cv2.dilate(m, kernel) - cv2.erode(m, kernel)).astype(bool)
+
+
+def _rmse8(img8: np.ndarray, ref8: np.ndarray, where: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((img8[where] - ref8[where]) ** 2))) if where.any() else float("nan")
+
+
+def noise_study(configs=(("transparent_shadows", 2), ("transparent_shadows", 4), ("transparent_shadows", 12)),
+                size=(320, 180), reference_spp: int = 512, denoisers=("high",), scene_seed: int = 3,
+                scene_type: str = "cluttered", repeats: int = 2) -> list[dict]:
+    """Image error and time per (integrator, spp), raw and denoised, against a high-spp reference.
 
     One view of one generated scene; every image is exposed with the gain of the first
     integrator's reference and compared in 8-bit sRGB, so the figures are comparable across rows.
+    The error is measured on the whole image, on the transparent-object mask (targets of the
+    ground truth) and on its 2-px edge band (glass silhouettes). Each spp is rendered once without
+    the denoiser's features (the raw row's time) and once with them (each denoised row's time is
+    that render plus the denoiser), so the two times are both what a capture would pay.
 
     Returns:
-        records ``{integrator, spp, rmse8, seconds}`` (means over ``repeats`` seeds; seconds per image).
+        records ``{integrator, spp, denoiser, rmse8, rmse8_mask, rmse8_edge, seconds, render_s,
+        denoise_s}``: errors are means over ``repeats`` seeds, times medians; ``denoiser`` is
+        ``None`` for the raw image, else the OIDN quality.
     """
+    from sim.render.denoise import denoise
+
     scene = make_scene(scene_seed, scene_type, "train")
     T = viewpoint_trajectory(4, radius_m=(0.45, 0.75), rings=4, seed=1)[1]
     K = D435.scaled_K(*size)
+    mask = Renderer(RenderConfig(denoise=False)).render_ground_truth(scene, T, K, size).mask
+    areas = {"rmse8": np.ones_like(mask), "rmse8_mask": mask, "rmse8_edge": _edge_band(mask)}
     references, gain = {}, None
     for integrator in dict.fromkeys(name for name, _ in configs):
-        r = Renderer(RenderConfig(spp=reference_spp, sampler="independent", integrator=integrator, exposure=1.0))
-        references[integrator] = r.render_linear(scene, T, K, size, seed=10_000)
-        gain = r.exposure_gain(references[integrator]) if gain is None else gain
-    records = []
-    for integrator, spp in configs:
-        r = Renderer(RenderConfig(spp=spp, sampler="independent", integrator=integrator, exposure=1.0))
-        r.render_linear(scene, T, K, size, seed=0)  # JIT warm-up
-        ref8 = linear_to_srgb8(references[integrator] * gain).astype(np.float32)
-        errors, times = [], []
-        for i in range(repeats):
+        references[integrator] = _reference(scene, T, K, size, integrator, reference_spp)
+        gain = Renderer(RenderConfig(denoise=False)).exposure_gain(references[integrator]) if gain is None else gain
+
+    def to8(linear):
+        return linear_to_srgb8(linear * gain).astype(np.float32)
+
+    renderers = {(name, spp): Renderer(RenderConfig(spp=spp, sampler="independent", integrator=name,
+                                                    exposure=1.0, denoise=False)) for name, spp in configs}
+    for r in renderers.values():  # JIT warm-up, both kernels
+        r.render_features(scene, T, K, size, seed=0, features=False)
+        if denoisers:
+            denoise(*r.render_features(scene, T, K, size, seed=0), quality=denoisers[0])
+    rows = {(c, q): dict(err=[], render=[], denoise=[]) for c in renderers for q in (None, *denoisers)}
+    # Round-robin over the configurations, so load that drifts on a shared machine hits all alike.
+    for i in range(repeats):
+        for c, r in renderers.items():
+            ref8 = to8(references[c[0]])
             t = time.perf_counter()
-            img = r.render_linear(scene, T, K, size, seed=i + 1)
-            times.append(time.perf_counter() - t)
-            errors.append(float(np.sqrt(np.mean((linear_to_srgb8(img * gain).astype(np.float32) - ref8) ** 2))))
-        records.append(dict(integrator=integrator, spp=spp, rmse8=float(np.mean(errors)), seconds=float(np.median(times))))
+            raw, _, _ = r.render_features(scene, T, K, size, seed=i + 1, features=False)
+            rows[c, None]["render"].append(time.perf_counter() - t)
+            rows[c, None]["denoise"].append(0.0)
+            rows[c, None]["err"].append([_rmse8(to8(raw), ref8, a) for a in areas.values()])
+            if not denoisers:
+                continue
+            t = time.perf_counter()
+            color, albedo, normal = r.render_features(scene, T, K, size, seed=i + 1)
+            t_render = time.perf_counter() - t
+            for q in denoisers:
+                t = time.perf_counter()
+                clean = denoise(color, albedo, normal, q)
+                rows[c, q]["denoise"].append(time.perf_counter() - t)
+                rows[c, q]["render"].append(t_render)
+                rows[c, q]["err"].append([_rmse8(to8(clean), ref8, a) for a in areas.values()])
+    records = []
+    for ((integrator, spp), q), row in rows.items():
+        err = np.mean(row["err"], axis=0)
+        render_s, denoise_s = float(np.median(row["render"])), float(np.median(row["denoise"]))
+        records.append(dict(integrator=integrator, spp=spp, denoiser=q, **dict(zip(areas, map(float, err))),
+                            seconds=render_s + denoise_s, render_s=render_s, denoise_s=denoise_s))
     return records

@@ -8,10 +8,12 @@ _SAMPLERS = ("stratified", "independent")
 #: Light transport: ``transparent_shadows`` (sim.render.integrator: shadow rays pass clear glass,
 #: no caustic speckle) or Mitsuba's plain ``path`` tracer.
 INTEGRATORS = {"transparent_shadows": "transcg_path", "path": "path"}
-#: Quality presets: (samples per pixel, sampler). ``stratified`` rounds spp up to a square.
-#: With transparent shadows 12 spp is less noisy than the plain path tracer at 64 spp at 0.29×
-#: the time (scripts/bench_render_noise.py: RMSE 9.2 vs 12.5 on the 8-bit scale, cluttered scene).
-PRESETS = {"default": (12, "independent"), "preview": (8, "independent")}
+#: Quality presets: (samples per pixel, sampler, denoise). ``stratified`` rounds spp up to a square.
+#: 4 spp denoised by Open Image Denoise ("fast") is closer to the 512-spp reference than 12 spp
+#: raw (the old default) at half its time, 2 spp denoised closer than both old presets at a third
+#: (scripts/bench_render_noise.py, 320×180 cluttered scene, RMSE on the 8-bit scale: 9.5 and 11.1
+#: vs 12.6; on the glass mask 17.1 and 19.8 vs 21.9; docs/rendering.md).
+PRESETS = {"default": (4, "independent", True), "preview": (2, "independent", True)}
 
 
 @dataclass(frozen=True)
@@ -19,7 +21,7 @@ class RenderConfig:
     """How the Mitsuba renderer samples and exposes an image.
 
     Attributes:
-        quality: ``"default"`` (12 spp) or ``"preview"`` (8 spp).
+        quality: ``"default"`` (4 spp, denoised) or ``"preview"`` (2 spp, denoised).
         spp: samples per pixel; ``None`` takes the preset's value.
         sampler: ``"stratified"`` or ``"independent"``; ``None`` takes the preset's value.
         integrator: ``"transparent_shadows"`` (default) or ``"path"`` (see ``INTEGRATORS``).
@@ -36,6 +38,11 @@ class RenderConfig:
             ``firefly_floor``) is replaced by that median (removes caustic fireflies of the path
             tracer); ``None`` disables the filter.
         firefly_floor: absolute linear luminance added to the median in that test.
+        denoise: denoise the radiance with Intel Open Image Denoise (``sim.render.denoise``),
+            guided by albedo and normals of the same samples; ``None`` takes the preset's value.
+        denoiser_quality: OIDN's filter quality, ``"fast"`` (default: the same error as ``"high"``
+            within 0.05 on the 8-bit scale, 2 % more on the glass edges, at half its time),
+            ``"balanced"`` or ``"high"``.
     """
 
     quality: str = "default"
@@ -50,8 +57,16 @@ class RenderConfig:
     near_clip_m: float = 0.01
     firefly_ratio: float | None = 4.0
     firefly_floor: float = 0.05
+    denoise: bool | None = None
+    denoiser_quality: str = "fast"
 
     def __post_init__(self) -> None:
+        from sim.render.denoise import QUALITIES
+
+        if self.denoiser_quality not in QUALITIES:
+            raise ValueError(f"denoiser_quality must be one of {QUALITIES}, got {self.denoiser_quality!r}")
+        if self.denoise is not None and not isinstance(self.denoise, bool):
+            raise ValueError(f"denoise must be True, False or None (the preset's), got {self.denoise!r}")
         if self.quality not in PRESETS:
             raise ValueError(f"quality must be one of {sorted(PRESETS)}, got {self.quality!r}")
         if self.integrator not in INTEGRATORS:
@@ -82,6 +97,11 @@ class RenderConfig:
             side = side if side * side >= spp else side + 1
             return side * side
         return spp
+
+    @property
+    def denoised(self) -> bool:
+        """Whether the radiance is denoised (the field, or the preset's value)."""
+        return self.denoise if self.denoise is not None else PRESETS[self.quality][2]
 
     @property
     def sampler_type(self) -> str:

@@ -27,6 +27,12 @@ NAME = "transcg_path"
 _SHADOW_FLAGS = mi.RayFlags.Minimal | mi.RayFlags.UV | mi.RayFlags.ShadingFrame
 #: Surface events a shadow ray passes through: smooth and rough transmission, perforation holes.
 _PASS_FLAGS = mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.GlossyTransmission | mi.BSDFFlags.Null
+#: The denoiser's feature channels (``denoise_aovs``), after the radiance's RGB: the albedo of the
+#: first vertex that is not a perfect mirror or smooth glass, times the specular throughput up to
+#: it (so the average over samples is Open Image Denoise's "Fresnel blend" of what is seen in and
+#: through glass: refracted texture keeps its edges), 1 for frosted glass; the world-space shading
+#: normal of the first hit (glass silhouettes stay sharp).
+DENOISE_AOVS = ("albedo.R", "albedo.G", "albedo.B", "normal.X", "normal.Y", "normal.Z")
 
 
 def _mis(pdf_a, pdf_b):
@@ -39,7 +45,9 @@ class TransparentShadowPath(mi.SamplingIntegrator):
     """Unidirectional path tracer with NEE, MIS, Russian roulette and transparent shadows.
 
     Properties: ``max_depth`` (longest path, default 12), ``rr_depth`` (depth at which Russian
-    roulette starts, default 3), ``shadow_crossings`` (most surfaces a shadow ray may pass, 8).
+    roulette starts, default 3), ``shadow_crossings`` (most surfaces a shadow ray may pass, 8),
+    ``denoise_aovs`` (default False: also return the denoiser's albedo and normal, see
+    :data:`DENOISE_AOVS`, from the same samples as the radiance).
     """
 
     def __init__(self, props):
@@ -47,6 +55,7 @@ class TransparentShadowPath(mi.SamplingIntegrator):
         self.max_depth = int(props.get("max_depth", 12))
         self.rr_depth = int(props.get("rr_depth", 3))
         self.shadow_crossings = int(props.get("shadow_crossings", 8))
+        self.denoise_aovs = bool(props.get("denoise_aovs", False))
 
     @dr.syntax
     def shadow_transmittance(self, scene, sampler, si, target, active):
@@ -92,6 +101,9 @@ class TransparentShadowPath(mi.SamplingIntegrator):
         prev_pdf = mi.Float(1.0)
         prev_pass = mi.Bool(True)  # the last event passed light on (delta, or rough transmission)
         diffuse_seen = mi.Bool(False)  # a scattering vertex before the previous one
+        albedo = mi.Color3f(0.0)
+        normal = mi.Vector3f(0.0)
+        albedo_open = mi.Bool(self.denoise_aovs)  # no albedo recorded yet on this path
         while active:
             si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=depth == 0, active=active)
             valid |= active & si.is_valid() & (depth == 0)
@@ -105,6 +117,15 @@ class TransparentShadowPath(mi.SamplingIntegrator):
 
             active_next = active & si.is_valid() & (depth + 1 < self.max_depth)
             bsdf = si.bsdf(ray)
+
+            if self.denoise_aovs:
+                first = active & si.is_valid() & (depth == 0)
+                normal[first] = si.sh_frame.n
+                rec = albedo_open & active & si.is_valid() & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+                refl = dr.select(mi.has_flag(bsdf.flags(), mi.BSDFFlags.GlossyTransmission), mi.Color3f(1.0),
+                                 mi.Color3f(bsdf.eval_diffuse_reflectance(si, rec)))
+                albedo[rec] = dr.clip(mi.Color3f(mi.unpolarized_spectrum(beta)) * refl, 0.0, 1.0)
+                albedo_open &= ~rec & active_next
 
             # Next-event estimation with a transparent shadow ray. Light through a rough
             # dielectric is left to BSDF sampling (its transmission passes light on, like glass).
@@ -137,10 +158,11 @@ class TransparentShadowPath(mi.SamplingIntegrator):
             active_next &= ~rr_active | (sampler.next_1d() < rr_prob)
             depth += 1
             active = active_next
-        return L, valid, []
+        aovs = [albedo.x, albedo.y, albedo.z, normal.x, normal.y, normal.z] if self.denoise_aovs else []
+        return L, valid, aovs
 
     def aov_names(self):
-        return []
+        return list(DENOISE_AOVS) if self.denoise_aovs else []
 
     def to_string(self):
         return f"TransparentShadowPath[max_depth={self.max_depth}, rr_depth={self.rr_depth}]"

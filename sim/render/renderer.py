@@ -12,6 +12,7 @@ import numpy as np
 from sim.mitsuba_setup import ensure_variant
 from sim.render.camera import check_camera, sensor_dict
 from sim.render.config import INTEGRATORS, RenderConfig
+from sim.render.denoise import denoise
 from sim.render.ground_truth import GroundTruth, ground_truth
 from sim.render.scene_dict import scene_dict
 
@@ -113,21 +114,51 @@ class Renderer:
         """Instance numbers of the scene's target objects (the transparent-object mask)."""
         return {o.instance for o in scene.objects if self._lookup(o.object_id).kind == "target"}
 
-    def render_linear(self, scene, T_world_cam, K, size, seed: int = 0) -> np.ndarray:
-        """Path-traced linear RGB radiance, (H, W, 3) float32, before exposure and gamma
-        (NaN/inf samples zeroed, fireflies removed unless ``config.firefly_ratio`` is None)."""
+    def _integrator_dict(self, features: bool) -> dict:
+        """The integrator; with ``features`` it also returns albedo and normal of the same samples
+        (the transparent-shadow tracer itself, Mitsuba's ``path`` wrapped in an ``aov`` integrator:
+        both give channels RGB, albedo RGB, normal XYZ)."""
+        cfg = self.config
+        d = {"type": self._integrator, "max_depth": cfg.max_depth, "rr_depth": cfg.rr_depth}
+        if not features:
+            return d
+        if self._integrator == INTEGRATORS["transparent_shadows"]:
+            return {**d, "denoise_aovs": True}
+        return {"type": "aov", "aovs": "albedo:albedo,nn:sh_normal", "radiance": d}
+
+    def render_features(self, scene, T_world_cam, K, size, seed: int = 0, features: bool = True):
+        """The raw path-traced radiance and, with ``features``, the denoiser's feature images.
+
+        Returns:
+            (linear, albedo, normal): (H, W, 3) float32 linear radiance (NaN/inf samples zeroed,
+            fireflies removed unless ``config.firefly_ratio`` is None), albedo in [0, 1] and
+            world-space normals (averaged over the pixel's samples); the last two are ``None``
+            without ``features``.
+        """
         T, K, size = check_camera(T_world_cam, K, size)
         cfg = self.config
         spp = cfg.samples_per_pixel
         sensor = self.mi.load_dict(sensor_dict(T, K, size, spp=spp, sampler=cfg.sampler_type,
                                                near_clip_m=cfg.near_clip_m))
-        integrator = self.mi.load_dict({"type": self._integrator, "max_depth": cfg.max_depth,
-                                        "rr_depth": cfg.rr_depth})
-        img = self.mi.render(self.mitsuba_scene(scene), sensor=sensor, integrator=integrator,
-                             spp=spp, seed=int(seed))
-        linear = np.nan_to_num(np.array(img, dtype=np.float32)[..., :3], nan=0.0, posinf=0.0)
+        integrator = self.mi.load_dict(self._integrator_dict(features))
+        img = np.array(self.mi.render(self.mitsuba_scene(scene), sensor=sensor, integrator=integrator,
+                                      spp=spp, seed=int(seed)), dtype=np.float32)
+        if img.shape[-1] != (9 if features else 3):
+            raise RuntimeError(f"the integrator returned {img.shape[-1]} channels, expected {9 if features else 3}")
+        linear = np.nan_to_num(img[..., :3], nan=0.0, posinf=0.0)
         if cfg.firefly_ratio is not None:
             linear = remove_fireflies(linear, cfg.firefly_ratio, cfg.firefly_floor)
+        if not features:
+            return linear, None, None
+        return linear, img[..., 3:6], img[..., 6:9]
+
+    def render_linear(self, scene, T_world_cam, K, size, seed: int = 0) -> np.ndarray:
+        """Linear RGB radiance, (H, W, 3) float32, before exposure and gamma: the path-traced
+        image of :meth:`render_features`, denoised when ``config.denoised``."""
+        linear, albedo, normal = self.render_features(scene, T_world_cam, K, size, seed,
+                                                      features=self.config.denoised)
+        if self.config.denoised:
+            linear = denoise(linear, albedo, normal, self.config.denoiser_quality)
         return linear
 
     def exposure_gain(self, linear: np.ndarray) -> float:
