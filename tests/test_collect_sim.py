@@ -31,6 +31,13 @@ def test_tiny_sim_collection_is_a_readable_dataset_within_bounds(tmp_path, one_t
     assert len(index) == stats["viewpoints"] * 2 == 8  # 4 viewpoints × 2 cameras, all valid
     sample = read_sample(out, *index[0][:3])
     assert sample.mask.any() and sample.poses and sample.depth_gt_m[sample.mask].min() > 0.2
+    # pose/ is in the D435's frame; the L515's poses follow from the calibrated camera-to-camera transform
+    scene_id, pid = index[0][:2]
+    l515 = read_sample(out, scene_id, pid, 2)
+    d435 = read_sample(out, scene_id, pid, 1)
+    assert l515.poses.keys() == d435.poses.keys()
+    offsets = [np.linalg.norm(l515.poses[k][:3, 3] - d435.poses[k][:3, 3]) for k in d435.poses]
+    assert all(0.01 < d < 0.5 for d in offsets), offsets  # two cameras apart, not the same frame
     assert stats["recovered_poses"] > 0 and stats["dropout_fraction"] > 0
     # bounds at this size (640×360 calibration, 12 board poses): the goals are 3 mm / 1 deg / 5 mm
     assert stats["pose_err_mm_median"] < 4.0 and stats["pose_err_deg_median"] < 1.0

@@ -14,6 +14,7 @@ from envs.collect.ground_truth import ObjectRenderer, overlay
 from envs.collect.pipeline import (CollectConfig, annotate_objects, calibrate_tracker, calibrate_trajectory,
                                    capture_viewpoints, load_capture, object_poses, work_dir)
 from transcg.collect import pose_error
+from transcg.geometry import invert_pose
 from transcg.layout import DatasetWriter, sample_dir
 from transcg.io import atomic_path, atomic_write_json, atomic_write_png
 from transcg.verify import check_frame
@@ -31,7 +32,7 @@ def write_scene(rig, out, scene_id: int, scene_type: str, split: str, calibratio
     captures = [load_capture(out, scene_id, k) for k in range(rig.n_viewpoints)]
     poses = object_poses(captures, rig, calibration, trajectory, annotations)
     h, w = captures[0]["rgb1"].shape[:2]
-    writer = DatasetWriter(out, image_size=(w, h))
+    writer = DatasetWriter(out, image_size=(w, h), T_camera2_camera1=_camera_to_camera(calibration, rig))
     renderer = ObjectRenderer(lookup)
     folder = work_dir(out) / f"scene{scene_id}"
     valid = {c: [] for c in rig.cameras}
@@ -60,6 +61,14 @@ def write_scene(rig, out, scene_id: int, scene_type: str, split: str, calibratio
                "dropout_fraction": 1.0 - n_tracked / n_reads if n_reads else 0.0}
     atomic_write_json(folder / "summary.json", summary)
     return summary
+
+
+def _camera_to_camera(calibration: dict, rig):
+    """``T_camera2_camera1`` from the tracker calibration, or None for a one-camera rig: the layout
+    keeps ``pose/`` in the D435's frame and derives the L515's with it (docs/dataset.md#object-poses)."""
+    if not {1, 2} <= set(rig.cameras):
+        return None
+    return calibration[2].T_cam_tracker @ invert_pose(calibration[1].T_cam_tracker)
 
 
 def _save_errors(path: Path, cap: dict, c: int, k: int, est: dict, poses: dict, gt, rig) -> None:
