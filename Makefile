@@ -7,7 +7,10 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
 # The fast-path tests again with oneDNN and ATen restricted to AVX2 (an AMD EPYC or older Intel):
-# on an AVX-512/AMX machine this exercises the fp32 fallbacks that such CPUs take.
+# on an AVX-512/AMX machine this exercises the fp32 fallbacks that such CPUs take. The generator
+# tests run in that pass too, with Dr.Jit's LLVM JIT (TRANSCG_LLVM_TARGET), numpy's SIMD dispatch,
+# OpenBLAS and OpenCV held to AVX2 kernels; Embree's ray-triangle kernels cannot be restricted, so on a
+# Xeon the renderer is close to an AMD EPYC's, not bit-identical (docs/cpu.md#the-generator-on-every-cpu).
 ISA_TESTS := tests/test_cpu.py tests/test_model.py tests/test_infer.py tests/test_fast_winograd.py tests/test_int8.py \
              tests/test_pointnet.py tests/test_detector.py tests/test_train.py
 RAY_STAMP := $(VENV)/.installed-ray
@@ -36,7 +39,9 @@ test: $(STAMP)
 	$(PY) -m pytest -m "not slow" -q
 
 test-avx2: $(STAMP)
-	ONEDNN_MAX_CPU_ISA=AVX2 ATEN_CPU_CAPABILITY=avx2 $(PY) -m pytest -m "not slow" -q $(ISA_TESTS)
+	ONEDNN_MAX_CPU_ISA=AVX2 ATEN_CPU_CAPABILITY=avx2 TRANSCG_LLVM_TARGET=haswell:8:+avx,+avx2,+fma,+f16c \
+	  NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" OPENBLAS_CORETYPE=Haswell OPENCV_CPU_DISABLE=AVX512_SKX,AVX512_CLX \
+	  $(PY) -m pytest -m "not slow" -q $(ISA_TESTS) tests/test_generate.py
 
 # the slow tests include the Ray generation test, so the optional Ray extra is installed for them
 $(RAY_STAMP): $(STAMP)
