@@ -71,6 +71,7 @@ def record_dataset(root, path, scenes=None, cameras=(1, 2), max_views: int | Non
     shown = {c: set() for c in cameras}  # the objects drawn for each camera's previous view
     with rl.Recording(path) as rec:
         for c in cameras:
+            rec.add_root(CAMERAS[c].name.lower(), depth="gt")
             rec.log(f"{CAMERAS[c].name.lower()}/world", rec.rr.ViewCoordinates.RDF, static=True)  # the camera frame
             rl.log_label_classes(rec, CAMERAS[c].name.lower())
         for scene_id in ids:

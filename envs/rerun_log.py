@@ -89,6 +89,14 @@ class Recording:
         tmp = self._files.enter_context(atomic_path(self.path))
         self.stream = self.rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
         self.stream.save(tmp)
+        self.roots: list[tuple[str, str]] = []
+
+    def add_root(self, root: str, depth: str = "planner") -> None:
+        """Show ``root`` in the viewer's layout (:func:`default_blueprint`, one tab per root; ``depth``:
+        which depth image the 2D view shows)."""
+        if root not in (r for r, _ in self.roots):
+            self.roots.append((root, depth))
+            self.stream.send_blueprint(default_blueprint(self.roots))
 
     def at(self, **times) -> None:
         """Set the time of what is logged next: ``attempt=3`` (a sequence) or ``motion_s=1.25``
@@ -119,6 +127,29 @@ class Recording:
         self.close()  # what was logged before an error is kept: it is often what explains it
 
 
+def default_blueprint(roots):
+    """The viewer's layout: per root (a tab each), the 3D world (scene, depth clouds, planner cloud,
+    grasps, arm) beside the camera image with the mask, one depth image, the outcomes and the
+    contact force; the time panel on the ``attempt`` timeline. ``roots``: ``(root, depth name)`` pairs."""
+    import rerun.blueprint as rrb
+
+    def layout(root: str, depth: str):
+        image = f"{root}/world/camera/image"
+        return rrb.Horizontal(
+            rrb.Spatial3DView(origin=f"{root}/world", name=f"{root}: 3D"),
+            rrb.Vertical(rrb.Spatial2DView(origin=image, contents=["$origin/rgb", "$origin/transparent_mask"],
+                                           name="RGB + transparent mask"),
+                         rrb.Spatial2DView(origin=image, contents=[f"$origin/depth_{depth}"], name=f"depth_{depth}"),
+                         rrb.Horizontal(rrb.TextLogView(origin=f"{root}/outcome", name="outcome"),
+                                        rrb.TimeSeriesView(origin=f"{root}/contact", name="peak force (N)"))),
+            column_shares=[3, 2], name=root)
+
+    tabs = [layout(r, d) for r, d in roots]
+    main = tabs[0] if len(tabs) == 1 else rrb.Tabs(*tabs)
+    return rrb.Blueprint(main, rrb.TimePanel(timeline="attempt" if roots and roots[0][1] == "planner" else "sample"),
+                         collapse_panels=False)
+
+
 def entity_name(text: str) -> str:
     """``text`` as one entity-path part (a plug-in name ``pkg.mod:make`` keeps its letters)."""
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in str(text)) or "_"
@@ -140,7 +171,7 @@ def log_object_mesh(rec: Recording, root: str, key: int, name: str, vertices, fa
     rr = rec.rr
     rec.log(f"{root}/world/objects/obj{int(key)}",
             rr.Mesh3D(vertex_positions=np.asarray(vertices, np.float32), triangle_indices=np.asarray(faces, np.uint32),
-                      albedo_factor=colour), rr.TextDocument(str(name)))
+                      albedo_factor=colour), rr.AnyValues(object_name=str(name)))
 
 
 def log_object_pose(rec: Recording, root: str, key: int, T_world_obj, axes_m: float | None = None) -> None:

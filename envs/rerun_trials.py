@@ -64,6 +64,7 @@ class TrialRecorder:
         self._attempt_start_s = 0.0
         self._planned = False
         self._shown: set[int] = set()
+        rec.add_root(self.root)
         rl.log_world(rec, self.root)
         rl.log_label_classes(rec, self.root)
         if hasattr(backend, "arm_observer"):

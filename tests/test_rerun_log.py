@@ -26,8 +26,8 @@ K = np.array([[300.0, 0, 31.5], [0, 300.0, 23.5], [0, 0, 1]])
 
 
 def read_rrd(path) -> dict[str, list[dict]]:
-    """Every non-static row of a recording, by entity path: ``{entity: [{column: value}, ...]}``,
-    read with Rerun's own reader."""
+    """Every non-static row of a recording, by entity path: ``{entity: [{column: value}, ...]}`` in
+    the order they were logged (by row id: chunks come in no set order), read with Rerun's own reader."""
     from rerun.chunk import RrdReader
 
     rows = defaultdict(list)
@@ -36,9 +36,10 @@ def read_rrd(path) -> dict[str, list[dict]]:
             continue
         batch = chunk.to_record_batch()
         names = [n for n in batch.schema.names if n not in ("rerun.controls.RowId", "log_time", "motion_s")]
+        ids = batch.column("rerun.controls.RowId")
         for i in range(batch.num_rows):
-            rows[chunk.entity_path].append({n: batch.column(n)[i].as_py() for n in names})
-    return dict(rows)
+            rows[chunk.entity_path].append((ids[i].as_py(), {n: batch.column(n)[i].as_py() for n in names}))
+    return {entity: [row for _, row in sorted(found, key=lambda r: r[0])] for entity, found in rows.items()}
 
 
 def test_link_frames_end_at_the_flange_of_the_forward_kinematics():
@@ -166,7 +167,7 @@ def test_scripted_run_logs_every_kind_once_per_attempt(tmp_path):
     # cleared at the second plan
     assert len(rows[f"{root}/world/objects/obj1"]) == 3 and "Clear:is_recursive" in rows[f"{root}/world/objects/obj1"][2]
     assert len(rows[f"{root}/world/objects/obj2"]) == 3
-    assert rows[f"{root}/world/objects/obj2"][0]["TextDocument:text"] == ["glass2"]
+    assert rows[f"{root}/world/objects/obj2"][0]["object_name"] == ["glass2"]
 
 
 def test_scripted_run_values_round_trip(tmp_path):
