@@ -207,11 +207,12 @@ def load_sweep(config: SweepConfig, work_dir) -> list[PointResult]:
 def run_sweep(config: SweepConfig, work_dir, workers: int = 1, points=None) -> list[PointResult]:
     """Every point of ``config`` (or ``points``), resumed from ``work_dir``, in ``workers`` processes.
 
-    The longest points start first (DFNet renders RGB and the D435 pair and fails often; then the
-    strongest errors), so that the workers end together.
+    The points run in the order of :func:`run_order`: the oracle, then the ladders level by level
+    from the smallest error up (the kinds interleaved), then the references, so that a sweep
+    stopped early still has every kind's curve from the oracle up; ``--report-only`` writes it.
     """
     todo = list(points if points is not None else config.points())
-    order = sorted(range(len(todo)), key=lambda i: -_expected_cost(todo[i]))
+    order = run_order(todo)
     done = in_processes(run_point, [(todo[i], config, str(work_dir)) for i in order], workers)
     results = [None] * len(todo)
     for i, result in zip(order, done):
@@ -219,7 +220,11 @@ def run_sweep(config: SweepConfig, work_dir, workers: int = 1, points=None) -> l
     return results
 
 
-def _expected_cost(point: SweepPoint) -> float:
-    if point.kind == "reference":
-        return 100.0 if spec_uses_rgb(point.spec) else 50.0
-    return {"oracle": 0.0, "bias": 10.0, "noise": 8.0, "phantom": 8.0}[point.kind] + point.level
+def run_order(points) -> list[int]:
+    """Indices of ``points`` in running order (see :func:`run_sweep`)."""
+    rank = {}
+    for i, p in enumerate(points):
+        same = sorted(q.level for q in points if q.kind == p.kind)
+        rank[i] = same.index(p.level)
+    group = {"oracle": 0, "reference": 2}
+    return sorted(range(len(points)), key=lambda i: (group.get(points[i].kind, 1), rank[i]))
