@@ -256,16 +256,32 @@ def gripper_boxes(grasp: Grasp, geometry: GripperGeometry = DRAW_GRIPPER) -> tup
     return centres, halves
 
 
-def _gripper_arrays(grasps: list[Grasp]):
-    from scipy.spatial.transform import Rotation
+def quaternion_xyzw(R) -> np.ndarray:
+    """The unit quaternion (4,) ``x, y, z, w`` of a 3×3 rotation matrix (Shepperd's method; here
+    rather than scipy's, whose import alone costs a tiny trial about a second)."""
+    R = np.asarray(R, dtype=np.float64)
+    trace = np.trace(R)
+    if trace > 0:
+        s = 2.0 * np.sqrt(1.0 + trace)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-12))
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        q[i], q[j], q[k] = s / 4, (R[j, i] + R[i, j]) / s, (R[k, i] + R[i, k]) / s
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
 
+
+def _gripper_arrays(grasps: list[Grasp]):
     centres, halves, quats = [], [], []
     for g in grasps:
         c, hs = gripper_boxes(g)
         R = g.pose[:3, :3]
         centres.append(c @ R.T + g.pose[:3, 3])
         halves.append(hs)
-        quats.append(np.repeat(Rotation.from_matrix(R).as_quat()[None], len(c), axis=0))  # x, y, z, w
+        quats.append(np.repeat(quaternion_xyzw(R)[None], len(c), axis=0))
     return np.concatenate(centres), np.concatenate(halves), np.concatenate(quats)
 
 
@@ -314,13 +330,38 @@ def link_frames(q, model: str = "ur5e") -> np.ndarray:
     return np.stack(frames)
 
 
-def log_arm(rec: Recording, root: str, q, T_world_base, model: str = "ur5e") -> None:
-    """The arm at joint angles ``q`` (6,) rad: each link frame (``robot/link<i>``) and a skeleton line."""
+def log_arm_style(rec: Recording, root: str) -> None:
+    """Static: the link frames' axes and the skeleton's look (the poses come with :func:`log_arm`)."""
     rr = rec.rr
+    for i in range(7):
+        rec.log(f"{root}/world/robot/link{i}", rr.TransformAxes3D(0.05), static=True)
+    rec.log(f"{root}/world/robot/skeleton", rr.LineStrips3D.from_fields(radii=0.02, colors=[(120, 120, 140)]),
+            static=True)
+
+
+def log_arm(rec: Recording, root: str, q, T_world_base, model: str = "ur5e") -> None:
+    """The arm at joint angles ``q`` (6,) rad now: each link frame (``robot/link<i>``) and a skeleton line."""
     frames = np.asarray(T_world_base, np.float64) @ link_frames(q, model)
     for i, T in enumerate(frames):
-        rec.log(f"{root}/world/robot/link{i}", _transform(rec, T), rr.TransformAxes3D(0.05))
-    rec.log(f"{root}/world/robot/skeleton", rr.LineStrips3D([frames[:, :3, 3]], radii=0.02, colors=[(120, 120, 140)]))
+        rec.log(f"{root}/world/robot/link{i}", _transform(rec, T))
+    rec.log(f"{root}/world/robot/skeleton", rec.rr.LineStrips3D([frames[:, :3, 3]]))
+
+
+def log_arm_path(rec: Recording, root: str, motion_s, qs, T_world_base, attempt: int, model: str = "ur5e") -> None:
+    """The arm through a motion: joint angles ``qs`` (N, 6) rad at ``motion_s`` (N,) seconds of the
+    ``motion_s`` timeline, all at step ``attempt``; sent as columns (one call per entity, not per pose)."""
+    rr = rec.rr
+    qs = np.asarray(qs, dtype=np.float64).reshape(-1, 6)
+    if not len(qs):
+        return
+    frames = np.asarray(T_world_base, np.float64) @ np.stack([link_frames(q, model) for q in qs])  # (N, 7, 4, 4)
+    index = [rr.TimeColumn("motion_s", duration=np.asarray(motion_s, dtype=np.float64)),
+             rr.TimeColumn("attempt", sequence=np.full(len(qs), int(attempt)))]
+    for i in range(frames.shape[1]):
+        rec.stream.send_columns(f"{root}/world/robot/link{i}", indexes=index, columns=rr.Transform3D.columns(
+            translation=frames[:, i, :3, 3], mat3x3=frames[:, i, :3, :3]))
+    strips = rr.LineStrips3D.columns(strips=[f[:, :3, 3] for f in frames]).partition(np.ones(len(qs), dtype=np.int64))
+    rec.stream.send_columns(f"{root}/world/robot/skeleton", indexes=index, columns=strips)
 
 
 # -- the outcome -----------------------------------------------------------------------------------

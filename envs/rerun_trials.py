@@ -66,12 +66,15 @@ class TrialRecorder:
         self._shown: set[int] = set()
         rec.add_root(self.root)
         rl.log_world(rec, self.root)
+        rl.log_arm_style(rec, self.root)
+        self._path: list[tuple[float, np.ndarray]] = []  # (motion_s, q) of the current motion, sent in one go
         rl.log_label_classes(rec, self.root)
         if hasattr(backend, "arm_observer"):
             backend.arm_observer = self.arm_sample
 
     def detach(self) -> None:
         """Stop observing the backend's arm (the run is over)."""
+        self._flush_path()
         if getattr(self.backend, "arm_observer", None) == self.arm_sample:
             self.backend.arm_observer = None
 
@@ -90,6 +93,7 @@ class TrialRecorder:
 
     def on_plan(self, frame: Frame, grasp: Grasp | None) -> None:
         """The frame and the planner's view of it, before ``grasp`` (world frame) is executed."""
+        self._flush_path()  # a motion no on_attempt followed
         self.step += 1
         self._planned = True
         self._clock_s += 1.0  # a gap between attempts on the motion timeline
@@ -114,12 +118,18 @@ class TrialRecorder:
             self._t0 = t_s
         self._last_sample = t_s
         self._clock_s = max(self._clock_s, self._attempt_start_s + t_s - self._t0)
-        self.rec.at(attempt=self.step, motion_s=self._clock_s)
-        rl.log_arm(self.rec, self.root, q, self.backend.rig.T_world_base)
+        self._path.append((self._clock_s, np.array(q, dtype=np.float64)))
+
+    def _flush_path(self) -> None:
+        if self._path:
+            times, qs = zip(*self._path)
+            rl.log_arm_path(self.rec, self.root, times, qs, self.backend.rig.T_world_base, self.step)
+        self._path = []
 
     def on_attempt(self, record, frame: Frame) -> None:
         """The attempt's outcome (a ``grasping.trials.AttemptRecord``) and its contacts. A
         ``plugin_error`` attempt never reached :meth:`on_plan`: its frame is drawn here."""
+        self._flush_path()
         if not self._planned:
             self.step += 1
             self._clock_s += 1.0

@@ -194,8 +194,10 @@ def test_scripted_run_values_round_trip(tmp_path):
     assert len(first("world/camera/cloud")["Points3D:positions"]) == 50
     boxes = first("world/camera/grasps/candidates")
     assert len(boxes["Boxes3D:centers"]) == 2 * 4  # top-2 of 3 candidates, 4 boxes each
-    link6 = first("world/robot/link6")
-    np.testing.assert_allclose(link6["Transform3D:translation"][0], forward_kinematics(Q_HOME)[:3, 3], atol=1e-6)
+    link6 = rows[f"{root}/world/robot/link6"]
+    for row in (link6[0], link6[5]):  # at the plan, then along the motion (sent as columns)
+        np.testing.assert_allclose(row["Transform3D:translation"][0], forward_kinematics(Q_HOME)[:3, 3], atol=1e-6)
+    assert len(rows[f"{root}/world/robot/skeleton"][5]["LineStrips3D:strips"][0]) == 7  # base .. flange
     assert first("outcome")["TextLog:text"][0].startswith("success")
     assert first("outcome/success")["Scalars:scalars"] == [1.0]
     assert first("contact/peak_force_n")["Scalars:scalars"] == [12.5]
@@ -302,3 +304,14 @@ def test_view_dataset_records_samples_with_meshes_at_their_poses(tmp_path):
     depth = rows["/d435/world/camera/image/depth_gt"][0]
     assert np.frombuffer(bytes(depth["DepthImage:buffer"][0]), np.uint16)[0] == 800
     assert [r["view"] for r in rows["/d435/world/camera/image/rgb"]] == [0, 1]
+
+
+def test_quaternions_match_scipys():
+    from scipy.spatial.transform import Rotation
+
+    rotations = Rotation.random(200, random_state=0)
+    for R, q in zip(rotations.as_matrix(), rotations.as_quat()):
+        ours = rl.quaternion_xyzw(R)
+        assert min(np.abs(ours - q).max(), np.abs(ours + q).max()) < 1e-9  # q and -q are one rotation
+    for R in (np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])):  # trace <= 0 too
+        np.testing.assert_allclose(Rotation.from_quat(rl.quaternion_xyzw(R)).as_matrix(), R, atol=1e-12)
