@@ -206,3 +206,24 @@ def test_zero_error_oracle_reproduces_the_gt_row_on_a_tiny_run():
     strip = lambda exps: [dataclasses.replace(a, elapsed_s=0.0) for e in exps for a in e.attempts]  # noqa: E731
     assert strip(gt) == strip(zero) and len(strip(gt)) >= 1
     assert [e.grasped for e in gt] == [e.grasped for e in zero]
+
+
+def test_a_camera_without_rgb_asks_for_none_and_returns_a_black_image():
+    from sim.capture import CapturedView
+    from sim.scene import Scene
+    from sim.sim_camera import SimCamera
+
+    class World:
+        time_s = 1.5
+
+    class Capture:
+        def capture(self, scene, T_world_cam, seed, rgb=True, ground_truth=True):
+            self.rgb = rgb
+            return CapturedView(None if not rgb else np.full((4, 6, 3), 9, np.uint8), np.ones((4, 6), np.float32),
+                                None, None, np.eye(3), np.eye(4))
+
+    capture, scene = Capture(), Scene(seed=-1, scene_type="isolated", split="test", objects=())
+    frame = SimCamera(World(), scene, capture, T_world_cam=np.eye(4), with_ground_truth=False, with_rgb=False).capture()
+    assert capture.rgb is False and frame.rgb.shape == (4, 6, 3) and frame.rgb.dtype == np.uint8 and not frame.rgb.any()
+    lit = SimCamera(World(), scene, capture, T_world_cam=np.eye(4), with_ground_truth=False).capture()
+    assert capture.rgb is True and (lit.rgb == 9).all()
