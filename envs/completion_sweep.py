@@ -204,15 +204,21 @@ def load_sweep(config: SweepConfig, work_dir) -> list[PointResult]:
     return out
 
 
-def run_sweep(config: SweepConfig, work_dir, workers: int = 1, points=None) -> list[PointResult]:
+def run_sweep(config: SweepConfig, work_dir, workers: int = 1, points=None, first=()) -> list[PointResult]:
     """Every point of ``config`` (or ``points``), resumed from ``work_dir``, in ``workers`` processes.
 
     The points run in the order of :func:`run_order`: the oracle, then the ladders level by level
     from the smallest error up (the kinds interleaved), then the references, so that a sweep
     stopped early still has every kind's curve from the oracle up; ``--report-only`` writes it.
+    The specs in ``first`` run before all others, in their order.
     """
     todo = list(points if points is not None else config.points())
+    unknown = [s for s in first if s not in {p.spec for p in todo}]
+    if unknown:
+        raise ValueError(f"--first: {unknown} are not points of this sweep ({', '.join(p.spec for p in todo)})")
     order = run_order(todo)
+    ahead = [next(i for i in order if todo[i].spec == s) for s in first]
+    order = ahead + [i for i in order if i not in ahead]
     done = in_processes(run_point, [(todo[i], config, str(work_dir)) for i in order], workers)
     results = [None] * len(todo)
     for i, result in zip(order, done):

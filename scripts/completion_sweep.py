@@ -68,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="points run in this many processes")
     p.add_argument("--work-dir", default=str(ROOT / "runs" / "completion_sweep"),
                    help="where each point's experiments are kept (a rerun resumes from them)")
+    p.add_argument("--first", default="", help="comma list of point specs to run before the others (e.g. "
+                   "degraded:bias=0.02,degraded:bias=0.04); the default order is the oracle, the ladders from the "
+                   "smallest error up, then the references")
     p.add_argument("--report-only", action="store_true", help="run nothing: write the outputs from the points "
                    "--work-dir holds so far (a stopped sweep's partial figures, marked as such)")
     p.add_argument("--out-dir", default=str(ROOT / "docs"), help="where the table, JSON and plot go (default docs/)")
@@ -97,7 +100,10 @@ def main(argv=None) -> dict:
             raise ValueError(f"--report-only: {args.work_dir} holds no point of this sweep yet")
         wall = sum(r.wall_s for r in results) / max(1, args.workers)  # the points' own time, shared by the workers
     else:
-        results = run_sweep(config, args.work_dir, workers=args.workers)
+        from grasping.depth_sources import split_depth_list
+
+        first = split_depth_list(args.first)
+        results = run_sweep(config, args.work_dir, workers=args.workers, first=first)
         wall = time.perf_counter() - start
     command = "python scripts/completion_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
     paths = write_sweep_outputs(results, args.out_dir, _config_dict(config), command.strip(), wall)
