@@ -227,3 +227,26 @@ def test_a_camera_without_rgb_asks_for_none_and_returns_a_black_image():
     assert capture.rgb is False and frame.rgb.shape == (4, 6, 3) and frame.rgb.dtype == np.uint8 and not frame.rgb.any()
     lit = SimCamera(World(), scene, capture, T_world_cam=np.eye(4), with_ground_truth=False).capture()
     assert capture.rgb is True and (lit.rgb == 9).all()
+
+
+def test_run_order_and_the_scripts_report_only(monkeypatch, tmp_path):
+    from envs.completion_sweep import run_order, run_sweep
+    from script_loader import load_script
+
+    points = SweepConfig().points()
+    order = [points[i] for i in run_order(points)]
+    assert order[0].kind == "oracle" and [p.kind for p in order[-3:]] == ["reference"] * 3
+    assert [p.level for p in order if p.kind == "bias"] == sorted(SweepConfig().bias_m)
+    with pytest.raises(ValueError, match="not points of this sweep"):
+        run_sweep(SweepConfig(), tmp_path, first=("degraded:bias=0.5",))
+    _fakes(monkeypatch)
+    config = SweepConfig(bias_m=(0.02,), noise_sigma_m=(), phantom_fraction=(), references=(), min_attempts=3,
+                         min_experiments=1)
+    run_point(SweepPoint("bias", 0.02, "degraded:bias=0.02"), config, tmp_path / "work")
+    main = load_script("completion_sweep").main
+    f = main(["--report-only", "--bias", "0.02", "--noise", "", "--phantom", "", "--references", "",
+              "--min-attempts", "3", "--min-experiments", "1", "--work-dir", str(tmp_path / "work"),
+              "--out-dir", str(tmp_path / "out")])
+    assert f["success_80"] == {}  # no oracle yet: no curve to read
+    table = (tmp_path / "out" / "completion_sweep_table.md").read_text()
+    assert "| degraded:bias=0.02 | bias | 2 cm |" in table and (tmp_path / "out" / "completion_sweep.png").is_file()
