@@ -27,7 +27,8 @@ if ! flock -n 9; then
   exit 1
 fi
 
-if [ "${STANDING_FORCE:-0}" != 1 ] && ! git log --oneline | grep -qi "render: denoised rgb"; then
+# (git's own --grep: `git log | grep -q` under pipefail fails on git's SIGPIPE when grep stops early)
+if [ "${STANDING_FORCE:-0}" != 1 ] && [ -z "$(git log -1 -i --grep='^render: denoised rgb' --format=%h)" ]; then
   echo "error: the denoised-RGB render change has not landed (git log has no 'render: denoised RGB');" \
        "the training views must be rendered as the trials render them. STANDING_FORCE=1 overrides." >&2
   exit 1
