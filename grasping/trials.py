@@ -349,7 +349,7 @@ def _ci(interval) -> str:
 
 TABLE_V_HEADER = ("experiment", "objects", "attempts", "paper success (objects/attempts)",
                   "success (successes/attempts) [95% CI]", "completion (grasped/objects) [95% CI]",
-                  "grasped", "end")
+                  "phantoms", "grasped", "end")
 
 
 #: The footnote of a "paper success" cell left out (:func:`paper_success_cell`).
@@ -372,7 +372,7 @@ def table_v_rows(experiments: Iterable[ExperimentRecord]) -> list[tuple[str, ...
     rows = [(str(e.index + 1), e.counts, e.end_reason) for e in exps] + [("total", total(exps), "")]
     return [(name, str(c["num_objects"]), str(c["num_attempts"]), paper_success_cell(c, _pct, "-*"),
              _pct(c["success_rate"]) + _ci(c["success_ci95"]), _pct(c["completion_rate"]) + _ci(c["completion_ci95"]),
-             str(c["num_grasped"]), end) for name, c, end in rows]
+             _pct(c.get("phantom_fraction")), str(c["num_grasped"]), end) for name, c, end in rows]
 
 
 def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> str:
@@ -384,7 +384,8 @@ def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> 
     lines = [title] if title else []
     lines += [line(TABLE_V_HEADER), "-" * len(line(TABLE_V_HEADER))] + [line(r) for r in rows]
     lines.append("success = successful attempts / attempts (always defined); completion = grasped objects / "
-                 "objects; [95% CI] = Wilson score interval")
+                 "objects; [95% CI] = Wilson score interval; phantoms = share of the planner's cloud more than 3 cm "
+                 "in front of the true surface (simulation only)")
     lines.append(f"* {PAPER_SUCCESS_FOOTNOTE}")
     return "\n".join(lines)
 

@@ -217,3 +217,48 @@ def test_phantom_fraction_and_glass_rmse_of_known_depth():
     holes[30:60, 40:120] = 0.7  # half the mask right, half missing (counts as 0 m)
     assert glass_rmse(holes, gt, m) == pytest.approx(np.sqrt(0.5 * 0.7 ** 2))
     assert glass_rmse(gt, gt, np.zeros_like(m)) is None
+
+
+def test_attempts_record_the_pipelines_phantom_share_and_glass_rmse(tmp_path):
+    import csv
+    import json
+
+    from grasping.execute import GraspOutcome
+    from grasping.grasp_group import Grasp
+    from grasping.trials import AttemptResult, experiment_from_dict, format_table_v, run_experiment, write_csv, write_json
+
+    row = Grasp(np.eye(4), 0.05, 0.02, score=0.8)
+
+    class OneObject:
+        def objects(self):
+            return (1,)
+
+        def remaining(self):
+            return () if self.done else (1,)
+
+        def capture(self):
+            return Frame(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.float32), np.eye(3), np.eye(4))
+
+        def attempt(self, grasp, frame):
+            self.done = True
+            return AttemptResult(GraspOutcome(True, "success", {}), 1, 1)
+
+    class Policy:
+        last = {"phantom_fraction": 0.25, "glass_rmse_m": 0.031}
+
+        def __call__(self, frame):
+            return row
+
+    table = OneObject()
+    table.done = False
+    exp = run_experiment(table, Policy())
+    assert (exp.attempts[0].phantom_fraction, exp.attempts[0].glass_rmse_m) == (0.25, 0.031)
+    assert exp.counts["phantom_fraction"] == 0.25 and exp.counts["glass_rmse_m"] == 0.031
+    write_json(tmp_path / "r.json", {"gt": [exp]}, {})
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert data["total"]["phantom_fraction"] == 0.25 and data["experiments"][0]["attempt_list"][0]["glass_rmse_m"] == 0.031
+    assert experiment_from_dict(data["experiments"][0]) == exp  # a resumed run reads it back whole
+    write_csv(tmp_path / "r.csv", {"gt": [exp]})
+    (line,) = csv.DictReader((tmp_path / "r.csv").open())
+    assert line["phantom_fraction"] == "0.25" and line["glass_rmse_m"] == "0.031"
+    assert "25.0 %" in format_table_v([exp])
