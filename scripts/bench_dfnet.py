@@ -5,6 +5,7 @@
     python scripts/bench_dfnet.py --weights runs/dfnet/best.safetensors --threads 2 --compile
     python scripts/bench_dfnet.py --weights transcg/weights/dfnet.safetensors --data-root data/sim-s48  # metrics on test frames
     python scripts/bench_dfnet.py --train [--data data/sim-small]   # training-step options instead
+    python scripts/bench_dfnet.py --auto --threads 2   # what precision="auto" runs for random, shipped, unseen weights
 
 For each configuration (fp32 eager; fp32 channels-last with BatchNorm folded; fp32 with NNPACK's
 Winograd 3×3 convolutions; int8 through torch's oneDNN quantized engine = "auto" on CPUs without
@@ -24,6 +25,15 @@ match fp32 within 1 %, ``dfnet_path`` what ``precision="auto"`` runs here
 160×128 crops, fp32 or bf16 autocast, NCHW or NHWC), in two alternating rounds so that their
 ratios come from the same stretch of a shared machine, and, with ``--data``, how fast the dataset delivers samples from
 PNGs and from the decoded cache.
+
+``--auto`` instead builds what ``precision="auto"`` runs (``transcg.fast_inference.resolve_dfnet_path``)
+for three sets of weights in one run: random (a fresh DFNet), the shipped ones (which carry an int8
+calibration) and weights the project has never seen (the shipped ones with 1 % noise on every
+tensor, saved to a temporary folder without a calibration: ``auto`` calibrates them on the packaged
+held-out sample, checks the six metrics against fp32 and caches the scales beside them, or falls
+back to fp32). For each it prints the path, the set-up seconds (calibration included), the median
+ms of fp32 eager and of the chosen path timed in alternating rounds, their ratio and the largest
+relative metric difference from fp32 on the held-out sample.
 """
 
 import argparse
@@ -88,9 +98,15 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--train", action="store_true", help="time the training-step options instead")
     p.add_argument("--data", type=Path, help="with --train: a TransCG-layout dataset to time loading on")
+    p.add_argument("--auto", action="store_true", help="time what precision='auto' runs for random, shipped and "
+                   "uncalibrated weights instead")
     args = p.parse_args(argv)
+    if args.repeats < 1 or args.threads < 1:
+        raise ValueError(f"--repeats and --threads must be >= 1, got {args.repeats} and {args.threads}")
     if args.train:
         return bench_training(args)
+    if args.auto:
+        return bench_auto(args)
     torch.manual_seed(args.seed)
     if args.weights:
         model = load_dfnet(args.weights)
@@ -150,6 +166,79 @@ def main(argv=None) -> None:
         "int8_scales_from": int8_source, "metric_frames": str(args.data_root or "synthetic"),
         "omp_wait_policy": omp_wait_policy(), "load_avg_1min": round(os.getloadavg()[0], 2),
     }))
+
+
+def auto_weights(folder: Path, seed: int) -> dict:
+    """name -> weights file: random, the shipped ones, and the shipped ones perturbed (never seen)."""
+    from transcg.infer import default_weights_path
+    from transcg.model import save_weights
+
+    torch.manual_seed(seed)
+    save_weights(DFNet().eval(), folder / "random.safetensors")
+    shipped = load_dfnet(default_weights_path())
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for tensor in shipped.state_dict().values():
+            if tensor.is_floating_point() and tensor.numel() > 1:
+                tensor += 0.01 * tensor.std() * torch.randn(tensor.shape, generator=g)
+    save_weights(shipped, folder / "unseen.safetensors")
+    return {"random": folder / "random.safetensors", "shipped (calibrated)": default_weights_path(),
+            "unseen (uncalibrated)": folder / "unseen.safetensors"}
+
+
+def bench_auto(args) -> None:
+    """``--auto``: path, set-up time, ms and metric difference of precision='auto' for three sets of weights."""
+    import time
+    import warnings
+
+    from transcg.fast_inference import resolve_dfnet_path
+    from transcg.int8 import heldout_batch, int8_check
+
+    torch.set_num_threads(args.threads)
+    batch = heldout_batch()
+    rgb1, depth1 = batch["rgb"][:1], batch["depth"][:1]
+    rows, fns = {}, {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, path in auto_weights(Path(folder), args.seed).items():
+            model = load_dfnet(path).eval()
+            start = time.perf_counter()
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", RuntimeWarning)
+                chosen, calibration = resolve_dfnet_path(model, "auto", weights_path=path)
+                net = build_inference_model(model, chosen, int8_calibration=calibration, weights_path=path)
+            setup_s = time.perf_counter() - start
+            with torch.inference_mode():
+                check = int8_check(model, net, batch)
+            auto = calibration.info.get("auto_check") if calibration is not None else None
+            rows[name] = {"path": AUTO_CONFIG[chosen], "setup_s": setup_s,
+                          "rel_diff": check["max_relative_metric_diff"],
+                          "scales": ("check failed" if calibration is None and caught else "none" if calibration is None
+                                     else "measured now" if auto else "the weights'"),
+                          "warning": " ".join(str(w.message) for w in caught)[:200]}
+            fns[f"{name}|fp32 eager"] = functools.partial(model, rgb1, depth1)
+            fns[f"{name}|auto"] = functools.partial(net, rgb1, depth1)
+        with torch.inference_mode():
+            timed = interleaved_timings_ms(fns, warmup=1, rounds=args.repeats)
+    for name, row in rows.items():
+        row["eager_ms"] = statistics.median(timed[f"{name}|fp32 eager"]["wall"])
+        row["auto_ms"] = statistics.median(timed[f"{name}|auto"]["wall"])
+        row["ratio"] = row["auto_ms"] / row["eager_ms"]
+    print(f"precision='auto' for three sets of weights, {args.threads} threads, CPU {cpu_features().capability}, "
+          f"bf16 native: {cpu_features().bf16_native}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; "
+          f"metrics on the {len(batch['rgb'])} held-out frames")
+    print(f"{'weights':<22} {'auto path':<14} {'scales':<13} {'setup s':>7} {'eager ms':>8} {'auto ms':>8} "
+          f"{'× eager':>7} {'rel.diff':>8}")
+    for name, r in rows.items():
+        print(f"{name:<22} {r['path']:<14} {r['scales']:<13} {r['setup_s']:7.1f} {r['eager_ms']:8.1f} {r['auto_ms']:8.1f} "
+              f"{r['ratio']:7.2f} {r['rel_diff']:8.4f}")
+        if r["warning"]:
+            print(f"  {name}: {r['warning']}")
+    print(json.dumps({"auto": {k: {"path": r["path"], "scales": r["scales"], "setup_s": round(r["setup_s"], 1),
+                                   "ms_fp32_eager": round(r["eager_ms"], 2), "ms_auto": round(r["auto_ms"], 2),
+                                   "ratio_to_fp32_eager": round(r["ratio"], 3), "max_rel_metric_diff": round(r["rel_diff"], 5)}
+                               for k, r in rows.items()},
+                      "threads": args.threads, **cpu_features().to_dict(), "omp_wait_policy": omp_wait_policy(),
+                      "load_avg_1min": round(os.getloadavg()[0], 2)}))
 
 
 def test_frames(root: Path, count: int) -> dict:

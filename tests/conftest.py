@@ -22,13 +22,14 @@ requires_bf16 = pytest.mark.skipif(not cpu_features().bf16, reason=cpu_features(
 
 @pytest.fixture
 def without_fast_cpu_paths(monkeypatch):
-    """Make :mod:`transcg.cpu` report an AVX2-class CPU with no bf16, no fused oneDNN ops and no NNPACK."""
+    """Make :mod:`transcg.cpu` report an AVX2-class CPU with no bf16, no fused oneDNN ops, no NNPACK and no int8."""
     import dataclasses
 
     from transcg import cpu
 
     real = cpu.cpu_features()
     plain = dataclasses.replace(real, bf16=False, bf16_native=False, fused_fp32=False, onednn_isa="AVX2",
-                                nnpack=False, winograd_faster=False)
+                                nnpack=False, winograd_faster=False, int8=False,
+                                int8_missing="no int8 here (test)")
     monkeypatch.setattr(cpu, "cpu_features", lambda: plain)
     return plain

@@ -94,7 +94,7 @@ def test_onednn_restriction_decides_winograd():
 def test_depth_completer_auto_runs_winograd_where_it_is_faster(monkeypatch, model):
     from transcg.infer import DepthCompleter
 
-    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=True, winograd_faster=True)
+    _features(monkeypatch, bf16=False, bf16_native=False, nnpack=True, winograd_faster=True, int8=False)
     auto = DepthCompleter(model=model, device="cpu", precision="auto", image_size=(128, 96))
     assert auto.precision == "winograd" and isinstance(auto.net, WinogradDFNet)
     fp32 = DepthCompleter(model=model, device="cpu", precision="fp32", image_size=(128, 96))

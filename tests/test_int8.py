@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from transcg import cpu, int8
-from transcg.benchmark import METRIC_FLOORS
+from transcg.benchmark import METRIC_FLOORS, synthetic_batch
 from transcg.cpu import UnsupportedPrecisionError, resolve_conv_path
-from transcg.fast_inference import build_inference_model
+from transcg.fast_inference import build_inference_model, resolve_dfnet_path
 from transcg.infer import DepthCompleter, default_weights_path
 from transcg.metrics import METRIC_NAMES, compute_metrics
 from dfnet_fixtures import dfnet_with_batchnorm_statistics
@@ -162,12 +162,102 @@ def test_auto_on_this_cpu_for_the_shipped_weights():
         assert expected == "int8"  # the restriction CI uses for AMD/older Intel CPUs
 
 
+@pytest.fixture
+def uncalibrated(monkeypatch, tmp_path, tiny):
+    """This CPU as one without native bf16 where int8 runs; the held-out sample as TINY_BATCH; the
+    user cache in tmp; ``tiny`` saved as weights of its own (no calibration anywhere)."""
+    from transcg.model import save_weights
+
+    _features(monkeypatch, bf16=False, bf16_native=False, int8=True, winograd_faster=cpu.cpu_features().nnpack)
+    monkeypatch.setattr(int8, "heldout_batch", lambda path=None: TINY_BATCH)
+    monkeypatch.setenv(int8.CACHE_ENV, str(tmp_path / "cache"))
+    weights = tmp_path / "run" / "best.safetensors"
+    weights.parent.mkdir()
+    save_weights(tiny, weights)
+    return weights
+
+
+#: The held-out sample for the tiny network (synthetic, small: the tests stay fast).
+TINY_BATCH = synthetic_batch(2, 80, 64, seed=5)
+
+
 @requires_int8
-def test_uncalibrated_weights_get_winograd_from_auto_and_synthetic_scales_from_int8(monkeypatch, tiny):
+def test_auto_calibrates_weights_without_scales_once_and_caches_them_beside(uncalibrated, monkeypatch, tiny):
+    """Weights the project has never seen get int8 from "auto": calibrated on the held-out sample,
+    checked against fp32 (the six metrics), written to <stem>.int8.json with the weights' sha256."""
+    monkeypatch.setattr(int8, "AUTO_TOLERANCE", 1.0)  # the check's verdict is the next test's subject
+    net = build_inference_model(tiny, "auto", weights_path=uncalibrated)
+    assert isinstance(net, int8.Int8DFNet)
+    saved = uncalibrated.with_name("best.int8.json")
+    loaded = int8.Int8Calibration.load(saved)
+    assert loaded.fingerprint == int8.weights_fingerprint(tiny) and loaded.info["data"] == int8.HELDOUT_SAMPLE
+    check = loaded.info["auto_check"]
+    assert check["passed"] and check["frames"] == 2 and set(METRIC_NAMES) <= set(check["fp32"])
+    monkeypatch.setattr(int8, "calibrate", lambda *a, **k: pytest.fail("calibrated a second time"))
+    again = DepthCompleter(uncalibrated, device="cpu", image_size=(80, 64))
+    assert again.precision == "int8" and again.net.calibration.scales == loaded.scales
+
+
+@requires_int8
+def test_a_failed_check_falls_back_to_fp32_with_a_warning_and_is_remembered(uncalibrated, monkeypatch, tiny):
+    monkeypatch.setattr(int8, "AUTO_TOLERANCE", -1.0)  # no int8 is that close
+    expected = "winograd" if cpu.cpu_features().nnpack else "fp32"
+    with pytest.warns(RuntimeWarning, match=f"off fp32 on 2 held-out frames.*running {expected}"):
+        completer = DepthCompleter(uncalibrated, device="cpu", image_size=(80, 64))
+    assert completer.precision == expected and not isinstance(completer.net, int8.Int8DFNet)
+    assert int8.check_failed(int8.Int8Calibration.load(uncalibrated.with_name("best.int8.json")))
+    monkeypatch.setattr(int8, "calibrate", lambda *a, **k: pytest.fail("calibrated a second time"))
+    with pytest.warns(RuntimeWarning, match="off fp32"):
+        assert resolve_dfnet_path(tiny, "auto", weights_path=uncalibrated) == (expected, None)
+    assert isinstance(build_inference_model(tiny, "int8", weights_path=uncalibrated), int8.Int8DFNet)  # asked for
+
+
+@requires_int8
+def test_a_read_only_weights_folder_caches_in_the_user_dir_and_nowhere_is_no_crash(uncalibrated, monkeypatch, tiny,
+                                                                                 tmp_path):
+    monkeypatch.setattr(int8, "AUTO_TOLERANCE", 1.0)
+    save = int8.Int8Calibration.save
+
+    def read_only(folder):
+        def fake(self, path):
+            if Path(path).parent == folder:
+                raise PermissionError(13, "Permission denied", str(path))  # root ignores chmod: refuse here
+            return save(self, path)
+        return fake
+
+    monkeypatch.setattr(int8.Int8Calibration, "save", read_only(uncalibrated.parent))
+    path, calibration = resolve_dfnet_path(tiny, "auto", weights_path=uncalibrated)
+    cached = tmp_path / "cache" / f"{int8.weights_fingerprint(tiny)}.int8.json"
+    assert path == "int8" and cached.is_file() and not uncalibrated.with_name("best.int8.json").exists()
+    assert int8.find_calibration(tiny, uncalibrated).scales == calibration.scales  # found in the cache next time
+    cached.unlink()
+    monkeypatch.setattr(int8.Int8Calibration, "save", lambda self, path: (_ for _ in ()).throw(OSError(30, "RO", path)))
+    with pytest.warns(RuntimeWarning, match="kept in memory"):
+        assert resolve_dfnet_path(tiny, "auto", weights_path=uncalibrated)[0] == "int8"
+
+
+@requires_int8
+def test_auto_calibrates_on_the_frames_the_user_passes(uncalibrated, monkeypatch, tiny):
+    monkeypatch.setattr(int8, "AUTO_TOLERANCE", 1.0)
+    frames = int8.synthetic_frames(1, 80, 64, seed=9)
+    completer = DepthCompleter(uncalibrated, device="cpu", image_size=(80, 64), int8_frames=frames)
+    assert completer.precision == "int8"
+    assert completer.net.calibration.info["data"] == "frames passed by the caller"
+    assert completer.net.calibration.info["frames"] == 1
+
+
+def test_the_held_out_sample_is_packaged_and_reads_as_a_batch():
+    batch = int8.heldout_batch()
+    n, _, h, w = batch["rgb"].shape
+    assert (h, w) == (240, 320) and n >= 8 and batch["mask"].dtype == torch.bool
+    assert batch["depth"].shape == batch["depth_gt"].shape == batch["mask"].shape == (n, h, w)
+    assert 0.3 < float(batch["depth_gt"][batch["mask"]].median()) < 1.5 and batch["mask"].any(dim=(1, 2)).all()
+
+
+@requires_int8
+def test_explicit_int8_without_scales_still_uses_synthetic_frames(monkeypatch, tiny):
     _features(monkeypatch, bf16=False, bf16_native=False, int8=True, winograd_faster=cpu.cpu_features().nnpack)
     monkeypatch.setattr(int8, "synthetic_frames", lambda: TINY_FRAMES)  # the 320×240 ones take longer
-    auto = build_inference_model(tiny, "auto")
-    assert not isinstance(auto, int8.Int8DFNet)
     with pytest.warns(RuntimeWarning, match="calibrate_int8"):
         explicit = build_inference_model(tiny, "int8")
     assert isinstance(explicit, int8.Int8DFNet) and explicit.calibration.info["data"] == "transcg.int8.synthetic_frames"

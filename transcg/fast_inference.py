@@ -9,7 +9,8 @@ Precisions: ``"fp32"`` (reference), ``"bf16"`` (bf16 weights and activations; fa
 AMX and on recent GPUs), ``"int8"`` (int8 weights and activations through torch's oneDNN quantized
 engine, :mod:`transcg.int8`: the fastest path on every CPU measured, AMX included), ``"winograd"``
 (fp32 with NNPACK's Winograd 3×3 convolutions, NCHW, :mod:`transcg.winograd`), ``"auto"`` (int8 on
-a CPU where it runs and the weights have an int8 calibration; else bf16 where the hardware has
+a CPU where it runs and the weights have an int8 calibration, or, without native bf16, get one
+measured and checked within 1 % of fp32 now (:func:`resolve_dfnet_path`); else bf16 where the hardware has
 native bf16 arithmetic: a CPU with AMX or AVX512_BF16 or a CUDA GPU with compute capability >= 8;
 else winograd on a CPU where it beats oneDNN; else fp32; :func:`transcg.cpu.resolve_conv_path`).
 On CPUs without oneDNN's fused ops (or without bf16) the same modules run plain ops.
@@ -18,12 +19,13 @@ On CPUs without oneDNN's fused ops (or without bf16) the same modules run plain 
 from __future__ import annotations
 
 import copy
+import warnings
 
 import torch
 from torch import nn
 
 from transcg.cpu import fused_ops_run, resolve_conv_path
-from transcg.int8 import Int8Calibration, build_int8_dfnet, find_calibration
+from transcg.int8 import Int8Calibration, auto_calibrate, build_int8_dfnet, check_failed, find_calibration
 from transcg.model import DFNet, GatedHeightDFNet
 from transcg.winograd import WinogradDFNet
 
@@ -179,26 +181,67 @@ class VariantInference(nn.Module):
         return self.net(rgb, depth.float(), intrinsics, plane)
 
 
+def resolve_dfnet_path(model: DFNet, precision: str = "auto", device: str | torch.device = "cpu",
+                       compile: bool = False, int8_calibration: Int8Calibration | None = None, weights_path=None,
+                       int8_frames=None) -> tuple[str, Int8Calibration | None]:
+    """The inference path of ``model`` (one of :data:`transcg.cpu.CONV_PATHS`) and, for "int8",
+    its activation scales.
+
+    "auto" where int8 runs (:func:`transcg.cpu.resolve_conv_path`): the weights' calibration
+    (``int8_calibration``, else :func:`transcg.int8.find_calibration` beside ``weights_path``, packaged
+    or cached); weights without one, on a CPU without native bf16, are calibrated now
+    (:func:`transcg.int8.auto_calibrate`: on ``int8_frames`` or the packaged held-out sample, checked
+    against fp32 within 1 %, cached beside the weights, once). A calibration whose check failed gives
+    the fastest fp32 path with a RuntimeWarning. Explicit precisions are
+    :func:`transcg.cpu.resolve_conv_path`'s.
+    """
+    device = torch.device(device)
+    if isinstance(model, GatedHeightDFNet):  # a variant runs its own fp32 path (VariantInference)
+        return "fp32", None
+    if precision != "auto" or resolve_conv_path("auto", device, compile) != "int8":
+        path = resolve_conv_path(precision, device, compile, int8_calibrated=int8_calibration is not None)
+        if path == "int8" and int8_calibration is None:
+            int8_calibration = find_calibration(model, weights_path)  # None: build_int8_dfnet's synthetic frames
+        return path, int8_calibration
+    calibration = int8_calibration or find_calibration(model, weights_path)
+    without = resolve_conv_path("auto", device, compile, int8_calibrated=False)
+    if calibration is None and without in ("winograd", "fp32"):  # no native bf16: int8 is the fast path
+        try:
+            calibration = auto_calibrate(model, weights_path, int8_frames)
+        except OSError as err:  # an install without the held-out sample: the fp32 path, not a crash
+            warnings.warn(f"no int8 calibration for these DFNet weights and none could be measured ({err}); "
+                          f"running {without}", RuntimeWarning, stacklevel=3)
+            return without, None
+    if calibration is not None and check_failed(calibration):
+        check = calibration.info["auto_check"]
+        warnings.warn(f"int8 DFNet of these weights is {100 * check['max_relative_metric_diff']:.1f} % off fp32 on "
+                      f"{check['frames']} held-out frames (more than {100 * check['tolerance']:.0f} %); running "
+                      f"{without} instead (scripts/calibrate_int8.py calibrates on your own data)",
+                      RuntimeWarning, stacklevel=3)
+        return without, None
+    return resolve_conv_path("auto", device, compile, int8_calibrated=calibration is not None), calibration
+
+
 def build_inference_model(
     model: DFNet, precision: str = "auto", device: str | torch.device = "cpu", compile: bool = False,
-    int8_calibration: Int8Calibration | None = None,
+    int8_calibration: Int8Calibration | None = None, weights_path=None, int8_frames=None,
 ) -> nn.Module:
     """An inference module for ``model`` on ``device`` at ``precision`` (see module docstring).
 
     ``compile=True`` wraps it in ``torch.compile`` (inductor; needs a C++ compiler on CPU, and the
     first call takes about a minute on 2 cores); it compiles the oneDNN network, so with it "auto"
     never picks int8 or winograd. ``int8_calibration``: the int8 path's activation scales; None:
-    :func:`transcg.int8.find_calibration` (the packaged weights have one), and "auto" picks int8
-    only when there is one. The module's ``dtype`` is float32 or bfloat16.
+    found beside ``weights_path``, packaged or cached, and for "auto" on a CPU without native bf16
+    measured once on ``int8_frames`` or the held-out sample (:func:`resolve_dfnet_path`). The
+    module's ``dtype`` is float32 or bfloat16.
     """
     device = torch.device(device)
     if isinstance(model, GatedHeightDFNet):  # DFNet's int8/bf16/Winograd paths are DFNet's own
         return VariantInference(model).to(device).eval()
-    if int8_calibration is None and precision == "auto" and resolve_conv_path(precision, device, compile) == "int8":
-        int8_calibration = find_calibration(model)
-    path = resolve_conv_path(precision, device, compile, int8_calibrated=int8_calibration is not None)
+    path, int8_calibration = resolve_dfnet_path(model, precision, device, compile, int8_calibration, weights_path,
+                                                int8_frames)
     if path == "int8":
-        return build_int8_dfnet(model, int8_calibration)
+        return build_int8_dfnet(model, int8_calibration, weights_path)
     if path == "winograd":
         return WinogradDFNet(fold_batchnorm(model)).eval()
     dtype = torch.bfloat16 if path == "bf16" else torch.float32

@@ -27,10 +27,8 @@ import torch
 import torch.nn.functional as F
 
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
-from transcg.cpu import resolve_conv_path
-from transcg.fast_inference import VariantInference, build_inference_model
+from transcg.fast_inference import VariantInference, build_inference_model, resolve_dfnet_path
 from transcg.geometry import scale_intrinsics
-from transcg.int8 import find_calibration
 from transcg.model import VARIANT_INFERENCE_PATH, DFNet, load_dfnet
 
 #: The network's working size (width, height), as in the paper.
@@ -74,9 +72,11 @@ class DepthCompleter:
         model: an in-memory DFNet to use instead of ``weights`` (e.g. in tests).
         device: ``"cpu"``, ``"cuda"``, ...; default CUDA when available, else CPU.
         precision: ``"auto"`` (int8 on a CPU for weights with an int8 calibration,
-            :mod:`transcg.int8`; else bf16 where the hardware has bf16 matrix units, e.g. AMX or a
-            recent GPU; else fp32 with NNPACK's Winograd convolutions on AVX2-only CPUs; else fp32), ``"fp32"``, ``"bf16"``, ``"int8"`` or
-            ``"winograd"`` (see :mod:`transcg.fast_inference`); ``self.precision`` is the path that runs.
+            :mod:`transcg.int8`; weights without one are calibrated once on a CPU without native
+            bf16 and keep int8 if it is within 1 % of fp32; else bf16 where the hardware has bf16
+            matrix units, e.g. AMX or a recent GPU; else fp32 with NNPACK's Winograd convolutions on
+            AVX2-only CPUs; else fp32), ``"fp32"``, ``"bf16"``, ``"int8"`` or ``"winograd"`` (see
+            :mod:`transcg.fast_inference`); ``self.precision`` is the path that runs.
         image_size: working size (width, height); sides are padded to multiples of 16 if needed.
         depth_range: (min, max) metres of valid input depth; other values are treated as missing.
             None: the weights' input convention's range ((0.3, 1.5) for ours and the official).
@@ -84,12 +84,14 @@ class DepthCompleter:
             ``model=``, the packaged weights, or a JSON without one).
         batch_size: images per network call when :meth:`complete` gets a batch.
         compile: wrap the network in ``torch.compile`` (slow first call).
+        int8_frames: (rgb (1,3,H,W) in [0,1], depth (1,H,W) metres) pairs at the working size to
+            calibrate uncalibrated weights on instead of the packaged held-out sample.
     """
 
     def __init__(self, weights=None, *, model: DFNet | None = None, device: str | None = None,
                  precision: str = "auto", image_size: tuple[int, int] = WORKING_SIZE,
                  depth_range: tuple[float, float] | None = None, batch_size: int = 8, compile: bool = False,
-                 convention: InputConvention | None = None):
+                 convention: InputConvention | None = None, int8_frames=None):
         if weights is not None and model is not None:
             raise ValueError("pass either weights or model, not both")
         if not (len(image_size) == 2 and min(image_size) > 0):
@@ -102,14 +104,14 @@ class DepthCompleter:
         source = weights if weights is not None else (default_weights_path() if model is None else None)
         if model is None:
             model = load_dfnet(weights, "cpu") if weights is not None else _load_default_model("cpu")
-        # int8 scales live beside the weights (or are the packaged weights'); "auto" needs them for int8
-        wants_int8 = resolve_conv_path(precision, self.device, compile) == "int8"
-        calibration = find_calibration(model, source) if wants_int8 else None
-        self.precision = resolve_conv_path(precision, self.device, compile, int8_calibrated=calibration is not None)
+        # int8 scales live beside the weights (or are the packaged weights', or cached); "auto" on a CPU
+        # without native bf16 measures them once for weights that have none (transcg.fast_inference)
+        self.precision, calibration = resolve_dfnet_path(model, precision, self.device, compile, weights_path=source,
+                                                         int8_frames=int8_frames)
         if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.model)
             self.precision = VARIANT_INFERENCE_PATH
         self.net = build_inference_model(model, self.precision, self.device, compile=compile,
-                                         int8_calibration=calibration)
+                                         int8_calibration=calibration, weights_path=source)
         self.image_size = tuple(int(s) for s in image_size)
         self.convention = _resolve_convention(convention, source, depth_range)
         self.depth_range = (self.convention.depth_min, self.convention.depth_max)

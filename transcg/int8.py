@@ -24,10 +24,14 @@ The activation scales are data, not code: :func:`calibrate` measures them on a f
 :meth:`Int8Calibration.save` writes them to a small JSON beside the weights
 (``scripts/calibrate_int8.py``; the packaged ``transcg/weights/dfnet.int8.json`` belongs to
 ``dfnet.safetensors``, matched by a fingerprint of the weights). A network built from a
-calibration needs no data at run time. Weights without one are calibrated on packaged synthetic
-frames (:func:`synthetic_frames`) with a warning: on the shipped weights those scales were measured
-2.1 % off fp32 (δ1.05 over the test split), so ``precision="auto"`` picks int8 only for calibrated
-weights (:func:`transcg.cpu.resolve_conv_path`).
+calibration needs no data at run time. For weights without one, ``precision="auto"`` on a CPU
+without native bf16 calls :func:`auto_calibrate` once: scales measured on the packaged held-out
+sample (:func:`heldout_batch`, scenes no weights were trained on) or on frames the caller passes,
+int8's six metrics checked against fp32 on that sample (:data:`AUTO_TOLERANCE`, 1 %), the result
+cached as ``<stem>.int8.json`` beside the weights (or in :func:`user_cache_dir`); a failed check is
+cached too and gives the fastest fp32 path with a warning (:func:`transcg.fast_inference.resolve_dfnet_path`).
+An explicit ``precision="int8"`` for weights without scales still calibrates on synthetic frames
+(:func:`synthetic_frames`) with a warning: on the shipped weights those were 2.1 % off fp32.
 
 Accuracy of the shipped weights: the six metrics within 0.53 % of fp32 over the 228 test frames
 (on the bench's 24 of them int8 0.63 %, bf16 0.16 %); on the transparent mask of 12 test frames the
@@ -320,8 +324,9 @@ def calibration_path(weights_path) -> Path:
 
 
 def find_calibration(model: DFNet, weights_path=None) -> Int8Calibration | None:
-    """The calibration of ``model``'s weights: beside ``weights_path`` or the packaged one, whichever
-    has ``model``'s fingerprint; None if neither does (or neither exists)."""
+    """The calibration of ``model``'s weights: beside ``weights_path``, the packaged one, or one that
+    :func:`auto_calibrate` cached in :func:`user_cache_dir`, whichever has ``model``'s fingerprint;
+    None if none does (or none exists). A cached file that cannot be read counts as absent."""
     candidates = ([calibration_path(weights_path)] if weights_path is not None else []) + [packaged_calibration_path()]
     fingerprint = None
     for path in candidates:
@@ -331,7 +336,13 @@ def find_calibration(model: DFNet, weights_path=None) -> Int8Calibration | None:
         fingerprint = fingerprint or weights_fingerprint(model)
         if calibration.fingerprint == fingerprint:
             return calibration
-    return None
+    fingerprint = fingerprint or weights_fingerprint(model)
+    cached = _cached_path(fingerprint)
+    try:
+        calibration = Int8Calibration.load(cached) if cached.is_file() else None
+    except Int8CalibrationError:
+        return None
+    return calibration if calibration is not None and calibration.fingerprint == fingerprint else None
 
 
 # --- the int8 network -------------------------------------------------------------------------------------------
@@ -404,3 +415,114 @@ def build_int8_dfnet(model: DFNet, calibration: Int8Calibration | None = None, w
         _apply(prepared, calibration)
         graph = convert_fx(prepared)
     return Int8DFNet(graph, dataclasses.replace(calibration), residual=model.residual).eval()
+
+
+# --- int8 for any weights: calibrate on held-out frames, check against fp32, cache beside the weights ----------
+
+#: The packaged held-out frames (``scripts/export_heldout_sample.py``): scenes none of the project's
+#: weights were trained on, at the working size; what uncalibrated weights are calibrated and checked on.
+HELDOUT_SAMPLE = "dfnet_heldout.npz"
+#: int8 is kept for auto-calibrated weights only if its six metrics stay this close to fp32's
+#: (:func:`transcg.benchmark.max_relative_metric_diff`; the bar of docs/cpu.md).
+AUTO_TOLERANCE = 0.01
+#: Environment variable naming the folder for calibrations that cannot be written beside their weights.
+CACHE_ENV = "TRANSCG_CACHE_DIR"
+
+
+def heldout_sample_path() -> Path:
+    """``transcg/weights/dfnet_heldout.npz``: the packaged held-out sample."""
+    return Path(str(resources.files("transcg"))) / "weights" / HELDOUT_SAMPLE
+
+
+def heldout_batch(path=None) -> dict:
+    """The held-out sample as a batch dict like :func:`transcg.benchmark.synthetic_batch`'s: rgb
+    (N,3,H,W) float in [0,1], depth and depth_gt (N,H,W) float32 metres (0 = missing), mask (N,H,W)
+    bool (transparent ∩ valid ground truth: the metrics' pixels)."""
+    import numpy as np
+
+    with np.load(path or heldout_sample_path()) as f:
+        scale = float(f["depth_scale"])  # stored as uint16 depth · scale
+        return {"rgb": torch.from_numpy(f["rgb"]).permute(0, 3, 1, 2).float() / 255,
+                "depth": torch.from_numpy(f["depth"].astype(np.float32) / scale),
+                "depth_gt": torch.from_numpy(f["depth_gt"].astype(np.float32) / scale),
+                "mask": torch.from_numpy(f["mask"].astype(bool))}
+
+
+def user_cache_dir() -> Path:
+    """Where calibrations go when the weights' folder is read-only: ``$TRANSCG_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/transcg/int8``, else ``~/.cache/transcg/int8``."""
+    import os
+
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "transcg" / "int8"
+
+
+def _cached_path(fingerprint: str) -> Path:
+    return user_cache_dir() / f"{fingerprint}{CALIBRATION_SUFFIX}"
+
+
+def check_failed(calibration: Int8Calibration) -> bool:
+    """True when ``calibration`` was measured by :func:`auto_calibrate` and its int8 network missed
+    fp32 by more than :data:`AUTO_TOLERANCE` (so ``precision="auto"`` runs fp32 for those weights)."""
+    check = calibration.info.get("auto_check")
+    return bool(check) and not check.get("passed", False)
+
+
+def int8_check(model: DFNet, net: nn.Module, batch: dict) -> dict:
+    """The six metrics of fp32 (``model`` itself, eager) and of ``net`` on ``batch``, and their largest
+    relative difference (:func:`transcg.benchmark.max_relative_metric_diff`)."""
+    from transcg.benchmark import max_relative_metric_diff, metrics_of
+
+    reference, _ = metrics_of(model, batch)
+    metrics, _ = metrics_of(net, batch)
+    return {"fp32": reference, "int8": metrics, "max_relative_metric_diff": max_relative_metric_diff(metrics, reference)}
+
+
+def _save_beside_or_cached(calibration: Int8Calibration, weights_path) -> Path | None:
+    """Write ``calibration`` to ``<stem>.int8.json`` beside the weights, else (read-only folder, no
+    path) to :func:`user_cache_dir`; None with a warning when neither can be written."""
+    targets = ([calibration_path(weights_path)] if weights_path is not None else []) + [_cached_path(calibration.fingerprint)]
+    for target in targets:
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            return calibration.save(target)
+        except OSError:
+            continue
+    warnings.warn(f"could not write the int8 calibration to {' or '.join(map(str, targets))}; it is kept in memory "
+                  "only and measured again next time", RuntimeWarning, stacklevel=3)
+    return None
+
+
+def auto_calibrate(model: DFNet, weights_path=None, frames=None, check_batch: dict | None = None) -> Int8Calibration:
+    """Calibrate weights that have no int8 calibration, check int8 against fp32, cache the result.
+
+    ``frames``: (rgb (1,3,H,W), depth (1,H,W)) pairs to calibrate on (the user's own); None: the
+    packaged held-out sample (:func:`heldout_batch`). ``check_batch``: where int8's six metrics are
+    compared with fp32's (default the held-out sample). The calibration's ``info["auto_check"]``
+    records the comparison and whether it passed (:data:`AUTO_TOLERANCE`); it is written beside the
+    weights (``<stem>.int8.json``) or, where that folder is read-only, in :func:`user_cache_dir`, so
+    that the next start finds it (:func:`find_calibration`) instead of measuring again.
+    """
+    import logging
+    import time
+
+    model = copy.deepcopy(model).cpu().float().eval()
+    start = time.perf_counter()
+    batch = check_batch if check_batch is not None else heldout_batch()
+    if frames is None:
+        frames, data = [(batch["rgb"][i:i + 1], batch["depth"][i:i + 1]) for i in range(len(batch["rgb"]))], HELDOUT_SAMPLE
+    else:
+        frames, data = list(frames), "frames passed by the caller"
+    calibration = calibrate(model, frames, info={"data": data})
+    with torch.inference_mode():
+        check = int8_check(model, build_int8_dfnet(model, calibration), batch)
+    check.update(passed=check["max_relative_metric_diff"] <= AUTO_TOLERANCE, frames=len(batch["rgb"]),
+                 tolerance=AUTO_TOLERANCE, seconds=round(time.perf_counter() - start, 1))
+    calibration.info["auto_check"] = check
+    where = _save_beside_or_cached(calibration, weights_path)
+    logging.getLogger(__name__).info("int8 calibration of these DFNet weights: %.2f %% off fp32 on %d held-out "
+                                     "frames (%s), %.0f s; saved to %s", 100 * check["max_relative_metric_diff"],
+                                     check["frames"], "kept" if check["passed"] else "not used", check["seconds"], where)
+    return calibration
