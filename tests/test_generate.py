@@ -1,11 +1,14 @@
 """The simulated dataset generator: layout, resume without redoing, determinism, manifest."""
 
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sim.generate import GeneratorConfig, ManifestMismatchError, generate, preset
+from sim.generate.reference import REFERENCE_CONFIG, load_reference, reference_arrays, reference_config, spread
 from sim.generate.plan import plan_scenes, plan_work
 from sim.generate.runner import sample_paths
 from sim.sensors import FailureCode
@@ -14,6 +17,17 @@ from transcg.layout import read_metadata, read_sample
 
 MICRO = GeneratorConfig(scenes=2, perspectives=2, image_size=(96, 54), ir_size=(160, 90), quality="preview",
                         chunk=1, seed=5)
+#: The cross-CPU reference arrays of MICRO, re-recorded by ``python scripts/record_cpu_reference.py``.
+REFERENCE = Path(__file__).parent / "data" / "micro_reference.npz"
+
+
+def _tree_bytes(root) -> dict:
+    """{relative path: bytes} of every file under ``root``."""
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _differing(a: dict, b: dict) -> list[str]:
+    return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
 
 
 @pytest.fixture(scope="module")
@@ -70,26 +84,30 @@ def test_failure_labels_agree_with_depth(micro_dataset):
 
 
 def test_rerun_resumes_without_redoing(micro_dataset, tmp_path):
+    """Same machine, same seed: a resumed run rewrites what was lost with the same bytes, every file
+    of the dataset compared (no pinned digests: those differ between CPUs, see
+    :func:`test_close_to_the_cpu_reference_arrays`)."""
     root, _ = micro_dataset
-    before = {p: p.read_bytes() for p in sample_paths(root, 2, 1)}
-    (root / "scene2" / "1" / "rgb2.png").unlink()  # as if the run had been killed in that sample
-    stats = generate(root, MICRO, workers=1, progress=False)
+    copy = tmp_path / "resumed"
+    shutil.copytree(root, copy)
+    # as if the run had been killed in the D435's sample of scene 2, viewpoint 1 (its RGB is written
+    # last), and scene 2 is rebuilt from nothing: settled again, its trajectory drawn again
+    for rel in ("scene2/1/rgb1.png", "scene2/scene.json", "scene2/trajectory.npy"):
+        (copy / rel).unlink()
+    stats = generate(copy, MICRO, workers=1, progress=False)
     assert stats["samples"] == 1
-    after = {p: p.read_bytes() for p in sample_paths(root, 2, 1)}
-    assert after == before, "the redone sample is byte-identical: seeds do not depend on the run"
+    assert not _differing(_tree_bytes(copy), _tree_bytes(root)), "same seed, same machine: same bytes"
     with pytest.raises(ManifestMismatchError):
-        generate(root, GeneratorConfig(**{**MICRO.__dict__, "seed": 6}), workers=1, progress=False)
+        generate(copy, GeneratorConfig(**{**MICRO.__dict__, "seed": 6}), workers=1, progress=False)
 
 
 @pytest.mark.slow
 def test_same_bytes_with_two_workers(micro_dataset, tmp_path):
+    """Two runs of the same seed, one serial and one with two worker processes: every file is
+    byte-identical."""
     root, _ = micro_dataset
     generate(tmp_path, MICRO, workers=2, progress=False)
-    for scene_id in (1, 2):
-        for pid in (0, 1):
-            ours = {p.relative_to(tmp_path): p.read_bytes() for p in sample_paths(tmp_path, scene_id, pid)}
-            ref = {p.relative_to(root): p.read_bytes() for p in sample_paths(root, scene_id, pid)}
-            assert ours == ref
+    assert not _differing(_tree_bytes(tmp_path), _tree_bytes(root))
 
 
 @pytest.mark.slow
@@ -134,64 +152,72 @@ def test_index_only_makes_the_finished_scenes_readable(micro_dataset, tmp_path):
         index_complete_scenes(tmp_path / "empty", MICRO)
 
 
-#: sha256 of the MICRO dataset's files, per group (see ``_group_digests``), recorded on the code
-#: before the generator captured through ``sim.capture`` (commit 600263f). The same seed must keep
-#: giving these bytes. The D435's raw depth and failure labels (``depth1.png``, ``depth1-fail.png``)
-#: are pinned apart (:data:`PINNED_D435_DIGEST`): the D435 model is the part being tuned (issue 17).
-#: A deliberate change of the output re-records with
-#: ``python -m pytest tests/test_generate.py -k pinned -s``, which prints the new digests. "layout"
-#: was re-recorded when ``generation.json`` gained ``elevation_deg`` (its default keeps the
-#: trajectories' bytes; the other groups did not change).
-PINNED_DIGESTS = {
-    "rgb": "e248bd8e1b1dc3d54b0cb2da95e14554e40179b9ff9dbe7d2ea587a61d5d4f5f",
-    "ground_truth": "a4cf18b44d5ed6ade0f8d636b2659e17b15d84c1b3330193115cc4d2c0388cb2",
-    "l515_raw": "84f824cab4dd288fb70cde8e13d3b91cf56b972a79ee001dc5a28b4ff4a65362",
-    "layout": "a3c3aad1a42f4c8ecb0b617f64e87c0389f8445d0159625d993712cc2dd5dbf0",
+#: Bounds on the spread between a fresh MICRO run and the reference arrays recorded on another CPU
+#: (``sim.generate.reference.spread``, worst of the 8 samples). Beside each bound: the largest spread
+#: measured between two runs of the same code on different (real or restricted) CPUs: another AMD
+#: EPYC (identical), Dr.Jit at vector width 16 without feature intrinsics, numpy/OpenBLAS/OpenCV
+#: without their AVX2 kernels (docs/cpu.md#measured-spreads). The bounds leave room for what those
+#: runs could not reproduce of a Xeon (Embree's and Open Image Denoise's AVX-512 kernels): a few
+#: pixels whose rays take another path or hit another surface, a stereo pixel a step off.
+AT_LEAST = {
+    "rgb_psnr_db": 40.0,  # measured: 62.5 dB (denoised RGB; 66.2 before the denoiser)
+    "mask_iou": 0.97,  # ~10 of the smallest mask's 331 pixels; measured: 1.0 (identical)
+    "d435_label_agreement": 0.98,  # measured: 1.0
+    "l515_label_agreement": 0.98,  # measured: 1.0
 }
-#: The D435 group, recorded on the same commit (its sensor model as of issue 17's exposure fix, 8904e00).
-PINNED_D435_DIGEST = "270d34a8cf8d76f3763a55c022cbc6077c3d368e1af798f678b99a7a92ba3f0b"
+AT_MOST = {
+    "depth_gt_p99_m": 1e-3,  # 99th percentile |Δ| where both are valid; measured: 0 (identical)
+    "depth_gt_frac": 0.01,  # pixels > 1 mm apart or valid in one run only; measured: 0
+    "d435_p99_m": 1e-3,  # measured: 0 (identical, OpenCV's SSE4 kernels too)
+    "d435_frac": 0.02,  # measured: 0
+    "l515_p99_m": 1e-3,  # measured: 0 (max 0.25 mm, one step)
+    "l515_frac": 0.02,  # measured: 0 (0.02 % one 0.25 mm step apart)
+    "normals_p99_deg": 1.0,  # measured: 0
+    "pose_t_m": 1e-5,  # T_cam_obj translation (the issue's goal); measured: 1.1e-16 m (OpenBLAS kernels)
+    "pose_r_deg": 1e-3,  # measured: 4.8e-15°
+    "layout_t_m": 1e-5,  # settled T_world_obj; measured: 0 (MuJoCo settles alike)
+    "layout_r_deg": 1e-3,  # measured: 0
+    "trajectory_t_m": 1e-9,  # float64 numpy arithmetic only; measured: 0
+}
 
 
-def _group_of(rel: str) -> str:
-    name = rel.rsplit("/", 1)[-1]
-    if name.startswith("rgb"):
-        return "rgb"
-    if "-gt" in name or "/pose/" in rel:
-        return "ground_truth"
-    if name.startswith("depth1"):
-        return "d435_raw"
-    if name.startswith("depth2"):
-        return "l515_raw"
-    return "layout"  # metadata, intrinsics, scene.json, trajectory, generation.json, models/
-
-
-def _group_digests(root) -> dict:
-    """{group: sha256 over its files' (relative path, sha256) in path order}."""
-    import hashlib
-
-    groups: dict = {}
-    for p in sorted(p for p in root.rglob("*") if p.is_file()):
-        rel = p.relative_to(root).as_posix()
-        groups.setdefault(_group_of(rel), []).append(f"{rel}\0{hashlib.sha256(p.read_bytes()).hexdigest()}\n")
-    return {g: hashlib.sha256("".join(lines).encode()).hexdigest() for g, lines in groups.items()}
-
-
-def test_pinned_bytes_for_the_same_seed(micro_dataset):
-    """The generator's output is byte-identical to the recorded one (RGB, ground truth, L515, layout)."""
+def test_close_to_the_cpu_reference_arrays(micro_dataset):
+    """Any x86-64 CPU: the same dataset as the reference recorded on another CPU, within the bounds
+    above (the bytes differ: Dr.Jit, Embree, numpy and OpenBLAS pick kernels for the host CPU)."""
     root, _ = micro_dataset
-    found = _group_digests(root)
-    print({g: found[g] for g in PINNED_DIGESTS})
-    changed = [g for g, digest in PINNED_DIGESTS.items() if found.get(g) != digest]
-    assert not changed, f"the generator's bytes changed for the same seed in {changed}: {found}"
+    ref, header = load_reference(REFERENCE)
+    rerecord = "re-record with `python scripts/record_cpu_reference.py` after a deliberate change of the output"
+    assert reference_config(header) == MICRO == REFERENCE_CONFIG, f"the reference is of another config: {rerecord}"
+    found = spread(reference_arrays(root), ref)
+    assert set(found) == set(AT_LEAST) | set(AT_MOST)
+    bad = {k: v for k, v in found.items() if (v < AT_LEAST[k] if k in AT_LEAST else v > AT_MOST[k])}
+    assert not bad, f"farther from the reference arrays than any two CPUs were: {bad} (all: {found}); {rerecord}"
 
 
-def test_pinned_d435_bytes_for_the_same_seed(micro_dataset):
-    """The D435's raw depth and failure labels are byte-identical to the recorded ones; a deliberate
-    change of the D435 model re-records :data:`PINNED_D435_DIGEST`."""
-    root, _ = micro_dataset
-    found = _group_digests(root)["d435_raw"]
-    print({"d435_raw": found})
-    assert found == PINNED_D435_DIGEST, f"the D435's bytes changed for the same seed: {found}"
+def test_spread_measures_known_differences():
+    """The metrics of the cross-CPU check on known perturbations of the reference itself."""
+    ref, _ = load_reference(REFERENCE)
+    same = spread(ref, ref)
+    assert same["rgb_psnr_db"] == np.inf and same["mask_iou"] == 1.0 and same["d435_label_agreement"] == 1.0
+    assert all(same[k] == 0.0 for k in AT_MOST)
+    moved = dict(ref)
+    key = "s1/p0/c1"
+    rgb = ref[f"{key}/rgb"].copy()
+    rgb[0, 0, 0] ^= 16  # one channel of one pixel 16 levels off
+    moved[f"{key}/rgb"] = rgb
+    depth = ref[f"{key}/depth_m"].copy()
+    first_valid = np.flatnonzero(depth)[0]
+    depth.flat[first_valid] = 0.0  # one pixel lost
+    moved[f"{key}/depth_m"] = depth
+    T = ref["s2/p1/T_cam_obj"].copy()
+    T[0, 1, 3] += 2e-4
+    moved["s2/p1/T_cam_obj"] = T
+    found = spread(moved, ref)
+    assert found["rgb_psnr_db"] == pytest.approx(10 * np.log10(255**2 / (16**2 / rgb.size)))
+    assert found["d435_frac"] == pytest.approx(1 / depth.size) and found["l515_frac"] == 0.0
+    assert found["pose_t_m"] == pytest.approx(2e-4) and found["pose_r_deg"] == 0.0
+    with pytest.raises(ValueError, match="missing"):
+        spread({k: v for k, v in ref.items() if k != "s1/trajectory"}, ref)
 
 
 def test_trials_preset_views_lie_in_its_elevation_range(tmp_path):
@@ -231,3 +257,50 @@ def test_a_manifest_from_before_a_new_field_still_resumes(micro_dataset):
             check_manifest(root, MICRO)
     finally:
         path.write_text(saved)
+
+
+def test_record_script_checks_a_dataset_against_a_reference(micro_dataset, tmp_path, capsys):
+    """``scripts/record_cpu_reference.py --check --dataset DIR`` prints the spread as JSON: a dataset
+    against a reference made from itself is at zero distance."""
+    from script_loader import load_script
+
+    from sim.generate.reference import save_reference
+
+    root, _ = micro_dataset
+    ref = save_reference(tmp_path / "ref.npz", reference_arrays(root), MICRO)
+    script = load_script("record_cpu_reference")
+    assert script.main(["--check", "--dataset", str(root), "--reference", str(ref)]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert found["rgb_psnr_db"] == float("inf") and found["mask_iou"] == 1.0 and found["pose_t_m"] == 0.0
+    again = tmp_path / "again.npz"
+    assert script.main(["--dataset", str(root), "--reference", str(again)]) == 0  # record from a dataset
+    recorded, first = load_reference(again)[0], load_reference(ref)[0]
+    assert recorded.keys() == first.keys() and all(np.array_equal(recorded[k], first[k]) for k in first)
+    with pytest.raises(SystemExit, match="error: .*generation.json"):
+        script.main(["--dataset", str(tmp_path), "--reference", str(again)])
+    (tmp_path / "other.npz").write_bytes(b"not an npz")
+    with pytest.raises(SystemExit, match="error:"):
+        script.main(["--check", "--dataset", str(root), "--reference", str(tmp_path / "other.npz")])
+
+
+def test_llvm_target_can_be_restricted():
+    """``TRANSCG_LLVM_TARGET`` (``make test-avx2``) makes Dr.Jit compile for the named CPU and width;
+    a malformed value is a ValueError that names the variable."""
+    import os
+    import subprocess
+    import sys
+
+    from sim.mitsuba_setup import set_llvm_target
+
+    probe = ("import ctypes, os, drjit as dr; from sim.mitsuba_setup import ensure_variant; ensure_variant('llvm_ad_rgb');"
+             "lib = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), 'libdrjit-core.so'));"
+             "cpu = lib._Z19jit_llvm_target_cpuv; cpu.restype = ctypes.c_char_p;"
+             "width = lib._Z21jit_llvm_vector_widthv; width.restype = ctypes.c_uint32;"
+             "print(cpu().decode(), width())")
+    env = {**os.environ, "TRANSCG_LLVM_TARGET": "haswell:16:+avx,+avx2,+fma"}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["haswell", "16"]
+    for bad in ("haswell:3", ":8", "haswell:x"):
+        with pytest.raises(ValueError, match="TRANSCG_LLVM_TARGET"):
+            set_llvm_target(bad)

@@ -1,8 +1,9 @@
 """Cross-CPU reference arrays of the generator's micro dataset, and how far a fresh run is from them.
 
 The generator's bytes are the same for the same seed on one machine, but not across CPUs: Mitsuba's
-LLVM JIT (Dr.Jit), Embree, numpy's SIMD dispatch and OpenBLAS pick kernels for the host CPU, so a
-Xeon with AVX-512 rounds differently from an AVX2-only AMD EPYC (docs/cpu.md#the-generator-on-every-cpu).
+LLVM JIT (Dr.Jit), Embree, Open Image Denoise, numpy's SIMD loops, OpenBLAS and OpenCV pick kernels
+for the host CPU, so a Xeon with AVX-512 rounds differently from an AVX2-only AMD EPYC
+(docs/cpu.md#the-generator-on-every-cpu).
 Instead of pinned digests, :func:`record_reference` stores the micro dataset's arrays in a small
 compressed ``.npz`` (``tests/data/micro_reference.npz``) and :func:`spread` measures a fresh run
 against it: RGB PSNR, depth differences, mask IoU, failure-label agreement, pose differences. The
