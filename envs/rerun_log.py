@@ -135,8 +135,12 @@ def default_blueprint(roots):
 
     def layout(root: str, depth: str):
         image = f"{root}/world/camera/image"
+        # the depth shown in 2D is drawn in 3D too; the others are there, hidden (their eye icon shows them)
+        hidden = {f"{image}/depth_{d}": rrb.EntityBehavior(visible=False) for d in ("raw", "gt", "planner") if d != depth}
+        eye = rrb.EyeControls3D(position=(0.75, -0.85, 0.75), look_target=(-0.05, 0.0, 0.1), eye_up=(0, 0, 1)) \
+            if depth == "planner" else None  # the trials' world: the table from the front right
         return rrb.Horizontal(
-            rrb.Spatial3DView(origin=f"{root}/world", name=f"{root}: 3D"),
+            rrb.Spatial3DView(origin=f"{root}/world", name=f"{root}: 3D", overrides=hidden, eye_controls=eye),
             rrb.Vertical(rrb.Spatial2DView(origin=image, contents=["$origin/rgb", "$origin/transparent_mask"],
                                            name="RGB + transparent mask"),
                          rrb.Spatial2DView(origin=image, contents=[f"$origin/depth_{depth}"], name=f"depth_{depth}"),
