@@ -12,11 +12,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# The data comes in parts (one generation each, another seed: new scenes of the training objects),
+# since a finished generation cannot grow; the first part's test split is the run's test split.
 DATA=${STANDING_DATA:-data/standing-trials}
 RUN=${STANDING_RUN:-runs/standing}
 SCENES=${STANDING_SCENES:-12}
 PERSPECTIVES=${STANDING_PERSPECTIVES:-2}
-SEED=${STANDING_SEED:-11}
+SEEDS=${STANDING_SEEDS:-11 12 13}
 PY=.venv/bin/python
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl PYOPENGL_PLATFORM=egl
 
@@ -34,11 +36,17 @@ if [ "${STANDING_FORCE:-0}" != 1 ] && [ -z "$(git log -1 -i --grep='^render: den
   exit 1
 fi
 
-echo "$(date -u +%FT%TZ) standing job: generation of $DATA ($SCENES scenes x $PERSPECTIVES views, seed $SEED)"
-nice -n 19 "$PY" scripts/generate_dataset.py --preset trials --scenes "$SCENES" --perspectives "$PERSPECTIVES" \
-  --seed "$SEED" --workers 1 --out "$DATA"
+parts=()
+for seed in $SEEDS; do
+  part=$DATA; [ ${#parts[@]} -gt 0 ] && part=$DATA-s$seed
+  echo "$(date -u +%FT%TZ) standing job: generation of $part ($SCENES scenes x $PERSPECTIVES views, seed $seed)"
+  nice -n 19 "$PY" scripts/generate_dataset.py --preset trials --scenes "$SCENES" --perspectives "$PERSPECTIVES" \
+    --seed "$seed" --workers 1 --out "$part"
+  parts+=("$part")
+done
 
-echo "$(date -u +%FT%TZ) standing job: training in $RUN (resumes from $RUN/checkpoints)"
-nice -n 19 "$PY" scripts/train_dfnet.py --config scripts/standing_job.json --data-root "$DATA" --out-dir "$RUN" \
-  --cache-dir "$RUN/cache" --threads 1 --num-workers 1 --no-progress
+echo "$(date -u +%FT%TZ) standing job: training in $RUN on ${parts[*]} (resumes from $RUN/checkpoints)"
+extra=(); [ ${#parts[@]} -gt 1 ] && extra=(--extra-data-roots "${parts[@]:1}")
+nice -n 19 "$PY" scripts/train_dfnet.py --config scripts/standing_job.json --data-root "${parts[0]}" "${extra[@]}" \
+  --out-dir "$RUN" --cache-dir "$RUN/cache" --threads 1 --num-workers 1 --no-progress
 echo "$(date -u +%FT%TZ) standing job: done (the schedule in scripts/standing_job.json is complete)"
