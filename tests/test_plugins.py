@@ -299,3 +299,28 @@ def test_a_plugin_failing_in_the_gym_env_is_reported(plugin_file, choice):
         assert truncated == (choice == "stop") or terminated
     finally:
         env.close()
+
+
+def test_paper_adds_the_plugins_rows_after_checking_them(plugin_file, monkeypatch, tmp_path):
+    import envs.paper_table as paper_table
+
+    script = load_script("grasp_trials")
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_paper(opts, depths, **kwargs):
+        seen["depths"], seen["device"] = depths, opts.device
+        raise Stop
+
+    monkeypatch.setattr(paper_table, "run_paper", fake_run_paper)
+    spec = f"{plugin_file}:make,scale=1.0"
+    with pytest.raises(Stop):
+        script.main(["--paper", "--depth", f"raw,{spec}", "--device", "cpu", "--out-dir", str(tmp_path)])
+    assert seen == {"depths": paper_table.PAPER_DEPTHS + (spec,), "device": "cpu"}
+    # a bad plug-in stops --paper before any row runs, in one line naming it
+    seen.clear()
+    with pytest.raises(SystemExit, match="make_nan"):
+        script.main(["--paper", "--depth", f"{plugin_file}:make_nan", "--out-dir", str(tmp_path)])
+    assert seen == {}
