@@ -173,12 +173,14 @@ def direct_irradiance(scene, projector: Projector, p: np.ndarray, n: np.ndarray,
     import drjit as dr
 
     pat = projector.pattern
-    P, N = tracing.to_dr_points(mi, p), tracing.to_dr_points(mi, n)
-    o = mi.Point3f(*[float(c) for c in projector.origin])
+    P, N = _dr_points(mi, p), _dr_points(mi, n)
+    # The pose enters as opaque values (kernel parameters): as literals, every new projector pose
+    # compiled new LLVM kernels (the D435's LLVM time was most of its capture).
+    o = dr.opaque(mi.Point3f, [float(c) for c in projector.origin])
     v = o - P
     dist = dr.norm(v)
     cos = dr.dot(N, v) / dr.maximum(dist, 1e-12)
-    R = projector.T_world_proj[:3, :3].tolist()  # Python floats (numpy scalars would take over the products)
+    R = [[dr.opaque(mi.Float, float(x)) for x in row] for row in projector.T_world_proj[:3, :3]]
     rel = P - o
     loc = [R[0][i] * rel.x + R[1][i] * rel.y + R[2][i] * rel.z for i in range(3)]  # R^T (p − o)
     z = dr.maximum(loc[2], 1e-9)
@@ -203,6 +205,32 @@ def direct_irradiance(scene, projector: Projector, p: np.ndarray, n: np.ndarray,
         idx = np.nonzero(blocked_np)[0]
         origin = np.broadcast_to(projector.origin, (len(idx), 3))
         out[idx] = e_np[idx] * tracing.straight_transmittance(scene, p[idx], n[idx], origin)
+    return out
+
+
+def _dr_points(mi, a: np.ndarray):
+    """(N, 3) numpy → ``mi.Point3f`` from three separate contiguous float32 columns.
+
+    Why not ``tracing.to_dr_points``: its rows are slices of one (3, N) buffer, which Dr.Jit reads
+    with the offsets N and 2N compiled into the kernel as constants, so every new number of
+    points (every capture, every bounce) compiled a new LLVM kernel (measured: 34-44 kernel-cache
+    misses per D435 capture, most of its LLVM time). Same values, same results.
+    """
+    a = np.asarray(a, dtype=np.float32)
+    return mi.Point3f(*(mi.Float(_aligned(a[:, i])) for i in range(3)))
+
+
+def _aligned(x: np.ndarray, align: int = 64) -> np.ndarray:
+    """A contiguous float32 copy of ``x`` starting on an ``align``-byte boundary.
+
+    Dr.Jit reads numpy memory in place and compiles aligned or unaligned loads by the address it
+    gets, so arrays at random alignments gave up to 2^inputs variants of one kernel, each compiled
+    anew by LLVM.
+    """
+    buf = np.empty(len(x) + align // 4, np.float32)
+    start = (-buf.ctypes.data % align) // 4
+    out = buf[start:start + len(x)]
+    out[:] = x
     return out
 
 
