@@ -24,6 +24,8 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--sizes", nargs="+", type=image_size, default=[(640, 360), (320, 240)], help="WxH render sizes")
     p.add_argument("--scenes", nargs="+", default=["isolated", "cluttered"], choices=["isolated", "cluttered"])
     p.add_argument("--qualities", nargs="+", default=["default", "preview"], choices=["default", "preview"])
+    p.add_argument("--raw-spp", nargs="*", type=int, default=[12],
+                   help="also time undenoised RGB at these spp (12: the default before denoising)")
     p.add_argument("--repeats", type=int, default=2, help="viewpoints timed per cell (median)")
     p.add_argument("--seed", type=int, default=0, help="scene seed")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -47,7 +49,7 @@ def main(argv=None) -> None:
     if args.worker:
         from sim.render.bench import bench_variant
 
-        recs = bench_variant(args.sizes, args.scenes, args.qualities, args.repeats, args.seed)
+        recs = bench_variant(args.sizes, args.scenes, args.qualities, args.repeats, args.seed, args.raw_spp)
         print("RECORDS " + json.dumps(recs))
         return
     from sim.render.bench import format_table
@@ -56,7 +58,7 @@ def main(argv=None) -> None:
     for variant in args.variants or _default_variants():
         cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--sizes", *(f"{w}x{h}" for w, h in args.sizes), "--scenes",
                *args.scenes, "--qualities", *args.qualities, "--repeats", str(args.repeats),
-               "--seed", str(args.seed)]
+               "--seed", str(args.seed), "--raw-spp", *map(str, args.raw_spp)]
         print(f"[bench_render] {variant} ...", file=sys.stderr, flush=True)
         out = subprocess.run(cmd, env={**os.environ, "TRANSCG_MI_VARIANT": variant},
                              capture_output=True, text=True)

@@ -26,15 +26,18 @@ def _median_time(fn, repeats: int) -> float:
 
 
 def bench_variant(sizes=((640, 360), (320, 240)), scene_types=("isolated", "cluttered"),
-                  qualities=("default", "preview"), repeats: int = 2, seed: int = 0) -> list[dict]:
+                  qualities=("default", "preview"), repeats: int = 2, seed: int = 0,
+                  raw_spp=()) -> list[dict]:
     """Median seconds per viewpoint of RGB (each quality) and ground truth in this process's variant.
 
     Each repeat renders another viewpoint of the scene's trajectory (a new sensor, as in
-    dataset generation); one untimed preview render per scene warms up the JIT first.
+    dataset generation); one untimed render per renderer and size warms up the JIT first.
+    ``raw_spp`` adds undenoised renders at those spp (e.g. 12, the default before denoising), to
+    compare with in the same run.
 
     Returns:
-        records ``{variant, scene, size, stage, seconds, spp}``; stage is ``rgb_<quality>`` or
-        ``ground_truth``.
+        records ``{variant, scene, size, stage, seconds, spp}``; stage is ``rgb_<quality>``,
+        ``rgb_raw<spp>`` or ``ground_truth``.
     """
     ensure_variant()
     variant = current_variant()
@@ -43,16 +46,21 @@ def bench_variant(sizes=((640, 360), (320, 240)), scene_types=("isolated", "clut
         scene = make_scene(seed, scene_type, "train")
         views = scene.viewpoints()
         pick = [views[(37 * i + 20) % len(views)] for i in range(repeats)]
-        renderers = {q: Renderer(RenderConfig(quality=q)) for q in qualities}
+        renderers = {f"rgb_{q}": Renderer(RenderConfig(quality=q)) for q in qualities}
+        renderers.update({f"rgb_raw{s}": Renderer(RenderConfig(spp=s, denoise=False)) for s in raw_spp})
         warm = Renderer(RenderConfig(quality="preview", spp=1))
         for w, h in sizes:
             K = D435.scaled_K(w, h)
-            warm.render_rgb(scene, pick[0], K, (w, h))
             warm.render_ground_truth(scene, pick[0], K, (w, h))
+            for r in renderers.values():
+                r.render_rgb(scene, pick[0], K, (w, h), seed=99)
+            times = {q: [] for q in renderers}
+            for i in range(repeats):  # round-robin: load drifting on a shared machine hits all alike
+                for q, r in renderers.items():
+                    times[q].append(_median_time(lambda _: r.render_rgb(scene, pick[i], K, (w, h), seed=i), 1))
             for q, r in renderers.items():
-                secs = _median_time(lambda i: r.render_rgb(scene, pick[i], K, (w, h), seed=i), repeats)
-                records.append(dict(variant=variant, scene=scene_type, size=f"{w}x{h}", stage=f"rgb_{q}",
-                                    seconds=secs, spp=r.config.samples_per_pixel))
+                records.append(dict(variant=variant, scene=scene_type, size=f"{w}x{h}", stage=q,
+                                    seconds=float(np.median(times[q])), spp=r.config.samples_per_pixel))
             secs = _median_time(lambda i: warm.render_ground_truth(scene, pick[i], K, (w, h)), repeats)
             records.append(dict(variant=variant, scene=scene_type, size=f"{w}x{h}", stage="ground_truth",
                                 seconds=secs, spp=1))
