@@ -410,7 +410,7 @@ def write_json(path, runs: dict[str, list[ExperimentRecord]], config: dict) -> N
 
 CSV_FIELDS = ("run", "experiment", "seed", "attempt", "success", "kind", "stage", "target", "removed",
               "score", "width_m", "elapsed_s", "contact", "peak_force_n", "bodies", "phantom_fraction",
-              "glass_rmse_m")
+              "glass_rmse_m", "error")
 
 
 def _opt(value) -> str:
@@ -432,5 +432,6 @@ def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
                                  "score": f"{a.score:.6g}", "width_m": f"{a.width_m:.6g}",
                                  "elapsed_s": f"{a.elapsed_s:.3f}", "contact": a.contact,
                                  "peak_force_n": f"{a.peak_force_n:.1f}", "bodies": a.bodies,
-                                 "phantom_fraction": _opt(a.phantom_fraction), "glass_rmse_m": _opt(a.glass_rmse_m)})
+                                 "phantom_fraction": _opt(a.phantom_fraction), "glass_rmse_m": _opt(a.glass_rmse_m),
+                                 "error": a.error})
     atomic_write_bytes(path, buf.getvalue().encode())

@@ -5,6 +5,7 @@ module loading its own safetensors weights) through a tiny grasp trial and a tin
 
 from __future__ import annotations
 
+import csv
 import json
 import textwrap
 from pathlib import Path
@@ -16,7 +17,7 @@ from grasping.depth_sources import FrameDepth, build_completion, check_depth_spe
 from grasping.device_protocols import Frame
 from grasping.execute import GraspOutcome
 from grasping.grasp_group import Grasp
-from grasping.trials import AttemptResult, TrialConfig, run_experiment
+from grasping.trials import AttemptResult, TrialConfig, run_experiment, write_csv
 from transcg.plugins import (PluginError, is_plugin_spec, load_plugin, parse_plugin_spec,
                              probe_frame)
 from script_loader import load_script
@@ -156,7 +157,7 @@ def _policy(plugin):
 
 
 @pytest.mark.parametrize("choice", ["continue", "stop"])
-def test_a_plugin_failing_during_a_trial_is_a_recorded_attempt(plugin_file, choice):
+def test_a_plugin_failing_during_a_trial_is_a_recorded_attempt(plugin_file, choice, tmp_path):
     plugin = load_plugin(f"{plugin_file}:make,fail_after=2")  # the load's check is call 1
     exp = run_experiment(TwoObjectTable(), _policy(plugin), config=TrialConfig(on_plugin_error=choice))
     kinds = [a.kind for a in exp.attempts]
@@ -168,7 +169,10 @@ def test_a_plugin_failing_during_a_trial_is_a_recorded_attempt(plugin_file, choi
         assert len(exp.attempts) == 2 and exp.end_reason == "plugin_error"
     else:  # it goes on failing until the attempt cap (3 × 2 objects), blamed on no object
         assert len(exp.attempts) == 6 and exp.end_reason == "attempt_limit"
-    assert exp.to_dict()["attempt_list"][1]["error"] == failed.error  # kept in the JSON
+    assert exp.to_dict()["attempt_list"][1]["error"] == failed.error  # kept in the JSON and the CSV
+    write_csv(tmp_path / "t.csv", {"mine": [exp]})
+    with open(tmp_path / "t.csv", newline="") as f:
+        assert [r["error"] for r in csv.DictReader(f)][:2] == ["", failed.error]
 
 
 def test_trial_config_rejects_an_unknown_choice():
