@@ -56,7 +56,7 @@ class RerunRecorder(gym.Wrapper):
             grasp = None
         completed = None if self._obs is None else self._obs.get("depth_completed")
         self._planner.last = {} if completed is None else {"depth_m": completed}
-        self.recorder.on_plan(frame, grasp)
+        self.recorder.on_plan(frame, grasp, outcome_follows=True)
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.recorder.on_attempt(_record(info, grasp), frame)
         self._obs = obs

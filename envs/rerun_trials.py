@@ -91,8 +91,10 @@ class TrialRecorder:
             rl.log_object_mesh(self.rec, self.root, obj.instance, obj.name, mesh.vertices, mesh.faces)
             self._shown.add(int(obj.instance))
 
-    def on_plan(self, frame: Frame, grasp: Grasp | None) -> None:
-        """The frame and the planner's view of it, before ``grasp`` (world frame) is executed."""
+    def on_plan(self, frame: Frame, grasp: Grasp | None, outcome_follows: bool = False) -> None:
+        """The frame and the planner's view of it, before ``grasp`` (world frame) is executed. A
+        ``None`` grasp ends the experiment (``no_grasp``) unless ``outcome_follows`` (an
+        :meth:`on_attempt` will say what happened, as for the env's invalid actions)."""
         self._flush_path()  # a motion no on_attempt followed
         self.step += 1
         self._planned = True
@@ -107,7 +109,7 @@ class TrialRecorder:
         rig = getattr(self.backend, "rig", None)
         if rig is not None:
             rl.log_arm(self.rec, self.root, rig.arm.joint_positions(), rig.T_world_base)
-        if grasp is None:
+        if grasp is None and not outcome_follows:
             rl.log_outcome(self.rec, self.root, "no_grasp", False, "the planner found no grasp")
 
     def arm_sample(self, t_s: float, q) -> None:
