@@ -30,6 +30,7 @@ ROWS = {
     "scripts/bench_grasp.py": (lambda t: ["--weights", f"{t}/none.safetensors"], "none.safetensors"),
     "scripts/bench_render.py": (lambda t: ["--repeats", "0"], "--repeats must be >= 1"),
     "scripts/bench_render_noise.py": (lambda t: ["--repeats", "0"], "--repeats"),
+    "scripts/bench_rerun.py": (lambda t: ["--depth", "nonsense"], "nonsense"),
     "scripts/bench_robot.py": (lambda t: ["--repeats", "0"], "repeats must be >= 1"),
     "scripts/bench_sensors.py": (lambda t: ["--repeats", "0"], "--repeats"),
     "scripts/bench_trials.py": (lambda t: ["--depth", "nonsense"], "nonsense"),
