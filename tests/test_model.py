@@ -490,3 +490,16 @@ def test_gate_cutoff_keeps_the_sensor_depth_exactly_where_the_gate_is_low():
         assert not torch.equal(net(torch.rand(1, 3, 48, 64), depth, intr), parts["base"])
     with pytest.raises(ValueError, match="gate_cutoff"):
         GatedHeightConfig(gate_cutoff=1.0)
+
+
+def test_prediction_loss_trains_the_ungated_prediction_on_the_glass_only():
+    batch = _batch(b=1, h=48, w=64)
+    mask = torch.zeros(1, 48, 64, dtype=torch.bool)
+    mask[:, 10:30, 20:40] = True
+    batch["depth_gt_mask"] = mask
+    prediction = (batch["depth_gt"] + 0.1).requires_grad_(True)
+    parts_in = {"depth": batch["depth_gt"].clone(), "mask_logit": torch.zeros(1, 48, 64), "prediction": prediction}
+    total, parts = DFNetLoss(LossConfig(beta=0.0, prediction_weight=2.0))(parts_in, batch)
+    assert parts["loss_prediction"] == pytest.approx(0.01, rel=1e-4) and total.item() == pytest.approx(0.02, rel=1e-4)
+    total.backward()
+    assert (prediction.grad[mask] > 0).all() and (prediction.grad[~mask] == 0).all()

@@ -322,9 +322,9 @@ def test_gated_height_variant_trains_resumes_and_loads(tiny_root, tmp_path):
     from transcg.model import GatedHeightDFNet
 
     config = _config(tiny_root, tmp_path / "v", variant={"target": "height", "h_max_m": 0.2},
-                     mask_bce_weight=0.1, crop_size=(32, 32), loss_region="all", epochs=1)
+                     mask_bce_weight=0.1, prediction_weight=1.0, crop_size=(32, 32), loss_region="all", epochs=1)
     row = train(config)
-    assert row["train_loss_mask"] > 0 and np.isfinite(row["eval_rmse"])
+    assert row["train_loss_mask"] > 0 and row["train_loss_prediction"] > 0 and np.isfinite(row["eval_rmse"])
     net = load_dfnet(tmp_path / "v" / "best.safetensors")
     assert isinstance(net, GatedHeightDFNet) and net.settings.hidden == 16 and net.settings.h_max_m == 0.2
     train(dataclasses.replace(config, epochs=2))  # resumes from epoch 0's checkpoint

@@ -89,6 +89,11 @@ class LossConfig:
     #: :class:`transcg.model.GatedHeightDFNet`; 0: no such term). The depth term is
     #: metres² (1e-3 at 3 cm), the BCE ~0.1–0.7 nats, so 0.01 already lets the mask lead early on.
     mask_bce_weight: float = 0.0
+    #: Weight of a second depth term on a gated network's *ungated* prediction over the transparent
+    #: mask ∩ ``loss_mask`` (0: none). Through the gate alone the prediction learns only as fast as
+    #: the gate opens; the height target without a gate placed the glass best of all in 60 steps
+    #: (docs/dfnet.md#gated-height-dfnet), and this term gives the gated one that gradient.
+    prediction_weight: float = 0.0
 
     def __post_init__(self):
         if not self.beta >= 0:
@@ -101,6 +106,8 @@ class LossConfig:
             raise ValueError(f"LossConfig.huber_delta must be > 0 m, got {self.huber_delta}")
         if not self.mask_bce_weight >= 0:
             raise ValueError(f"LossConfig.mask_bce_weight must be >= 0, got {self.mask_bce_weight}")
+        if not self.prediction_weight >= 0:
+            raise ValueError(f"LossConfig.prediction_weight must be >= 0, got {self.prediction_weight}")
 
 
 class DFNetLoss(torch.nn.Module):
@@ -112,7 +119,7 @@ class DFNetLoss(torch.nn.Module):
     bool (the transparent mask, read when ``mask_weight`` is not 1 and for the gate's BCE) and
     ``fx, fy, cx, cy`` (B,). Returns ``(loss, parts)`` where parts is ``{"loss": ..,
     "loss_depth": .., "loss_normal": ..}`` (and ``"loss_mask"`` with a gate and
-    ``mask_bce_weight`` > 0) as detached floats.
+    ``mask_bce_weight`` > 0, ``"loss_prediction"`` with ``prediction_weight`` > 0) as detached floats.
     """
 
     def __init__(self, config: LossConfig = LossConfig()):
@@ -121,6 +128,7 @@ class DFNetLoss(torch.nn.Module):
 
     def forward(self, pred, batch: dict) -> tuple[torch.Tensor, dict]:
         logit = pred.get("mask_logit") if isinstance(pred, dict) else None
+        ungated = pred.get("prediction") if isinstance(pred, dict) and logit is not None else None
         pred = pred["depth"] if isinstance(pred, dict) else pred
         gt, mask = batch["depth_gt"], batch["loss_mask"].bool()
         weight = None
@@ -137,6 +145,11 @@ class DFNetLoss(torch.nn.Module):
             l_m = mask_bce(logit, batch["depth_gt_mask"])
             loss = loss + self.config.mask_bce_weight * l_m
             parts["loss_mask"] = l_m.item()
+        if ungated is not None and self.config.prediction_weight > 0:
+            glass = mask & batch["depth_gt_mask"].bool()
+            l_p = depth_loss(ungated, gt, glass, self.config.depth_norm, None, self.config.huber_delta)
+            loss = loss + self.config.prediction_weight * l_p
+            parts["loss_prediction"] = l_p.item()
         return loss, {"loss": loss.item(), **parts}
 
 

@@ -107,6 +107,8 @@ class TrainConfig:
     variant: dict | None = None
     #: Weight of the gate's BCE against the transparent mask (``LossConfig.mask_bce_weight``).
     mask_bce_weight: float = 0.0
+    #: Weight of the ungated prediction's depth term on the glass (``LossConfig.prediction_weight``).
+    prediction_weight: float = 0.0
     #: Share of the training crops centred on a transparent pixel (``crop_size`` only).
     mask_crop_prob: float = MASK_CROP_PROB
 
@@ -142,7 +144,8 @@ class TrainConfig:
     def loss_config(self) -> LossConfig:
         """The loss settings of this run."""
         return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight,
-                          huber_delta=self.huber_delta, mask_bce_weight=self.mask_bce_weight)
+                          huber_delta=self.huber_delta, mask_bce_weight=self.mask_bce_weight,
+                          prediction_weight=self.prediction_weight)
 
     def variant_config(self) -> GatedHeightConfig | None:
         """The variant network's config (``model``'s size unless ``variant`` sets it), or None for DFNet."""
