@@ -77,7 +77,9 @@ def findings(results) -> dict:
                                                              if k == _other(axis)}}
         out["completion_100"][kind] = last_complete(pts, axis)
     rmse = {k: v["glass_rmse_m"] for k, v in out["success_80"].items() if k in GLASS_KINDS and v["status"] != "never"}
-    out["hurts_most"] = min(rmse, key=rmse.get) if rmse else None
+    measured = [k for k in GLASS_KINDS if k in out["success_80"]]
+    # a comparison needs both glass kinds measured; one that never crosses hurts less than one that does
+    out["hurts_most"] = (min(rmse, key=rmse.get) if rmse else None) if len(measured) == len(GLASS_KINDS) else None
     return out
 
 
@@ -206,6 +208,7 @@ def _panel(results, axis: str, label: str, w: int = 600, h: int = 420) -> np.nda
     left, right, top, bottom = 60, 20, 30, 50
     ran = [r for r in results if not r.skipped]
     x_max = max([r.totals.get(axis) or 0.0 for r in ran] + [1e-3]) * 1.08
+    x_max = min(x_max, 1.0) if axis == "phantom_fraction" else x_max  # a share: at most all of the cloud
     img = np.full((h, w, 3), 255, np.uint8)
     px = lambda v: int(round(left + (v or 0.0) / x_max * (w - left - right)))  # noqa: E731
     py = lambda v: int(round(h - bottom - v * (h - bottom - top)))  # noqa: E731
