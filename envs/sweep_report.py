@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from grasping.trials import PAPER_SUCCESS_FOOTNOTE, paper_success_cell
-from transcg.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from transcg.io import atomic_write_json, atomic_write_png, atomic_write_text
 
 #: The paper's success rate on the real robot (TransCG Table V, DFNet: 37 / 46).
 PAPER_SUCCESS = 37 / 46
@@ -193,13 +193,7 @@ def plot_png(results, path) -> Path:
     cv2.putText(legend, "filled: success, hollow: completion, dashed: 80.4 %", (x, 25), cv2.FONT_HERSHEY_SIMPLEX,
                 0.45, (0, 0, 0), 1)
     img = np.concatenate([img, legend], axis=0)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    ok, png = cv2.imencode(".png", img)
-    if not ok:
-        raise RuntimeError(f"could not encode the plot for {path}")
-    atomic_write_bytes(path, png.tobytes())
-    return path
+    return atomic_write_png(path, img[..., ::-1])  # drawn in OpenCV's BGR; the writer takes RGB
 
 
 def _panel(results, axis: str, label: str, w: int = 600, h: int = 420) -> np.ndarray:

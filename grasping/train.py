@@ -37,10 +37,19 @@ class DetectorTrainConfig:
     log_every: int = 10
     checkpoint_every: int = 100
     seed: int = 0
+    #: torch device of the network and batches ("cpu", "cuda", "cuda:1"); the CPU is the tested path.
+    device: str = "cpu"
 
     def __post_init__(self):
         if self.steps < 1 or self.batch_size < 1 or self.lr <= 0:
             raise ValueError(f"DetectorTrainConfig needs steps >= 1, batch_size >= 1, lr > 0; got {self}")
+        try:
+            device = torch.device(self.device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"DetectorTrainConfig.device must be a torch device such as 'cpu' or 'cuda', "
+                             f"got {self.device!r}") from None
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"DetectorTrainConfig.device={self.device!r}, but torch sees no CUDA device here")
         if not 0 <= self.teacher <= 1:
             raise ValueError(f"DetectorTrainConfig.teacher must be in [0, 1], got {self.teacher}")
 
@@ -83,24 +92,26 @@ def train_detector(data_root: str | os.PathLike, out_dir: str | os.PathLike, det
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     weights, state_path = out / "model.safetensors", out / "trainer.pt"
-    detector = GraspDetector.load(weights, device="cpu") if weights.is_file() else \
-        GraspDetector(GraspNetBaseline(detector_config), device="cpu")
+    device = torch.device(config.device)
+    detector = GraspDetector.load(weights, device=device) if weights.is_file() else \
+        GraspDetector(GraspNetBaseline(detector_config), device=device)
     model = detector.model
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = _scheduler(optimizer, config)
     step = 0
     if state_path.is_file() and weights.is_file():
-        state = torch.load(state_path, weights_only=True)
+        state = torch.load(state_path, weights_only=True, map_location=device)
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         step = int(state["step"])
     dataset = GraspTrainingSet(data_root, num_angles=model.cfg.num_angles)
-    generator = torch.Generator().manual_seed(config.seed + step)
+    generator = torch.Generator(device=device).manual_seed(config.seed + step)
     bar = _progress(progress, config.steps, step)
     t0 = time.perf_counter()
     for batch in _batches(dataset, config.batch_size, config.seed, step):
         if step >= config.steps:
             break
+        batch = {k: v.to(device) for k, v in batch.items()}
         terms = train_step(model, batch, optimizer, config.teacher, generator)
         scheduler.step()
         step += 1

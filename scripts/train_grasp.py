@@ -73,7 +73,7 @@ def run_training(args) -> None:
     torch.set_num_threads(args.threads)
     net = DetectorConfig() if args.net == "full" else DetectorConfig.cpu()
     config = DetectorTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         checkpoint_every=args.checkpoint_every)
+                         checkpoint_every=args.checkpoint_every, device=args.device)
     detector = train_detector(args.data, args.out, net, config)
     print(f"weights: {Path(args.out) / 'model.safetensors'} ({sum(p.numel() for p in detector.model.parameters())} parameters)")
 
@@ -109,6 +109,7 @@ def main(argv=None) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--checkpoint-every", type=int, default=100)
     t.add_argument("--threads", type=int, default=1)
+    t.add_argument("--device", default="cpu", help="torch device: cpu (tested) or cuda (untested here, no GPU)")
     args = p.parse_args(argv)
     make_data(args) if args.command == "data" else run_training(args)
 

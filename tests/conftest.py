@@ -6,6 +6,23 @@ import torch
 from transcg.cpu import cpu_features
 
 
+@pytest.fixture(scope="session", autouse=True)
+def int8_cache_in_a_temp_folder(tmp_path_factory):
+    """int8 calibrations of weights without a writable folder go to ``$TRANSCG_CACHE_DIR``: a test
+    run keeps them in its own temp folder, never in the user's ``~/.cache`` (transcg.int8)."""
+    import os
+
+    from transcg.int8 import CACHE_ENV
+
+    before = os.environ.get(CACHE_ENV)
+    os.environ[CACHE_ENV] = str(tmp_path_factory.mktemp("int8-cache"))
+    yield
+    if before is None:
+        os.environ.pop(CACHE_ENV, None)
+    else:
+        os.environ[CACHE_ENV] = before
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread():
     """Tiny tensors gain nothing from 2 threads, and on a loaded 2-core machine they lose a lot."""

@@ -94,6 +94,14 @@ def test_training_steps_lower_the_loss(data_root):
     assert np.mean(losses[-3:]) < 0.7 * np.mean(losses[:3])
 
 
+def test_train_config_refuses_a_device_torch_cannot_use():
+    with pytest.raises(ValueError, match="torch device"):
+        DetectorTrainConfig(device="gpu0")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            DetectorTrainConfig(device="cuda")
+
+
 def test_train_resumes(data_root, tmp_path):
     cfg = DetectorTrainConfig(steps=2, batch_size=2, log_every=1, checkpoint_every=1)
     train_detector(data_root, tmp_path, DetectorConfig.tiny(), cfg, progress=False)
