@@ -22,6 +22,11 @@ SEEDS=${STANDING_SEEDS:-11 12 13}
 PY=.venv/bin/python
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl PYOPENGL_PLATFORM=egl
 
+# With the kernel's autogroup scheduling (Linux's default), nice acts only inside a session's group:
+# a detached job in a session of its own would still take a whole core's share from the shell's
+# tests. Lowering the group's nice makes it yield for real (not every kernel has the file).
+if [ -w /proc/self/autogroup ]; then echo 19 > /proc/self/autogroup 2>/dev/null || true; fi
+
 mkdir -p "$RUN"
 exec 9>"$RUN/.lock"
 if ! flock -n 9; then
