@@ -3,7 +3,8 @@
 It is ``scripts/grasp_trials.py`` with a short configuration (see DEMO_ARGS) that finishes in a
 few minutes on a 2-core machine, plus an explanation of what is happening. Extra arguments are
 passed on (e.g. ``python scripts/demo.py --experiments 5 --num-objects 7-8`` for the paper's size).
-Results go to ``runs/demo/`` (trials.json, trials.csv, strip/ with one image per attempt).
+Results go to ``runs/demo/`` (trials.json, trials.csv, strip/ with one image per attempt, and
+demo.rrd, every attempt in 3D for the Rerun viewer: docs/visual_logs.md).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "runs" / "demo"
 DEMO_ARGS = ["--experiments", "1", "--num-objects", "4", "--depth", "raw,inpaint,dfnet,gt", "--camera", "d435",
              "--quality", "preview", "--seed", "0",
-             "--json", str(OUT / "trials.json"), "--csv", str(OUT / "trials.csv"), "--strip", str(OUT / "strip")]
+             "--json", str(OUT / "trials.json"), "--csv", str(OUT / "trials.csv"), "--strip", str(OUT / "strip"),
+             "--rerun", str(OUT / "demo.rrd")]
 
 EXPLANATION = """\
 TransCG-Sim demo: grasping transparent objects with the TransCG paper's protocol (Table V), simulated.
@@ -44,6 +46,8 @@ The same scene is run four times with different depth given to the planner:
 The table prints the paper's success rate (objects / attempts), ours (successful attempts /
 attempts), the completion rate (grasped objects / objects) and Wilson 95 % intervals.
 `python scripts/grasp_trials.py --paper` runs the paper-sized comparison (docs/table_v_sim.md).
+Every attempt (the scene, the three depths as 3D clouds, the candidate and chosen grasps, the arm's
+motion) is recorded in runs/demo/demo.rrd: open it with `.venv/bin/rerun runs/demo/demo.rrd`.
 """
 
 
@@ -58,7 +62,7 @@ def main(argv=None) -> int:
     code = subprocess.run([sys.executable, str(REPO / "scripts" / "grasp_trials.py"), *args]).returncode
     if code == 0:
         print(f"\ndemo finished in {time.perf_counter() - start:.0f} s; results in {OUT}/ "
-              f"(trials.json, trials.csv, strip/*.png)")
+              f"(trials.json, trials.csv, strip/*.png, demo.rrd: .venv/bin/rerun {OUT / 'demo.rrd'})")
     return code
 
 
