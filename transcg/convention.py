@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from transcg.config_dict import config_from_dict
+
 CONVENTIONS = ("metres", "official")
 #: The margin the official normalisation leaves below the minimum and above the maximum, in stds.
 OFFICIAL_STD_MARGIN = 0.5
@@ -72,14 +74,9 @@ class InputConvention:
 
     @classmethod
     def from_dict(cls, values: dict, source: str = "input convention") -> "InputConvention":
-        """Build from a dict (the weights' JSON); unknown keys are an error naming ``source``."""
-        if not isinstance(values, dict):
-            raise ValueError(f"{source}: input_convention must be an object, got {type(values).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(values) - names
-        if unknown:
-            raise ValueError(f"{source}: unknown input_convention keys {sorted(unknown)}; expected some of {sorted(names)}")
-        return cls(**values)
+        """Build from a dict (the weights' JSON) with :func:`transcg.config_dict.config_from_dict`;
+        a non-dict or unknown keys are a ValueError naming ``source``."""
+        return config_from_dict(cls, values, f"{source}: input_convention")
 
 
 def read_convention(weights_path) -> InputConvention:

@@ -31,6 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from transcg.config_dict import config_from_dict
 from transcg.geometry import D435
 from transcg.io import WeightsFileError, atomic_path, atomic_write_text, read_safetensors, read_safetensors_header
 from transcg.table_plane import PlaneFitConfig, depth_from_height, fit_table_plane, pixel_rays
@@ -429,13 +430,10 @@ class GatedHeightConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, values: dict) -> "GatedHeightConfig":
-        """Inverse of :meth:`to_dict`; unknown keys are a ValueError."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(values) - names
-        if unknown:
-            raise ValueError(f"unknown GatedHeightConfig keys {sorted(unknown)}; expected some of {sorted(names)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    def from_dict(cls, values: dict, where: str = "GatedHeightConfig") -> "GatedHeightConfig":
+        """Inverse of :meth:`to_dict` (:func:`transcg.config_dict.config_from_dict`: unknown keys
+        are a ValueError naming ``where``)."""
+        return config_from_dict(cls, values, where)
 
 
 class GatedHeightDFNet(nn.Module):

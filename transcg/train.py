@@ -39,6 +39,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
 from transcg.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from transcg.config_dict import config_from_dict
 from transcg.cpu import resolve_precision
 from transcg.training_data import MASK_CROP_PROB, DatasetUnion, TransCGDataset, check_loss_region
 from transcg.loss import DFNetLoss, LossConfig
@@ -154,7 +155,7 @@ class TrainConfig:
         if not isinstance(self.variant, dict):
             raise ValueError(f"TrainConfig.variant must be a JSON object of GatedHeightConfig fields, got {self.variant!r}")
         size = {k: v for k, v in self.model.items() if k in ("hidden", "num_layers", "growth")}
-        return GatedHeightConfig.from_dict({**size, **self.variant})
+        return GatedHeightConfig.from_dict({**size, **self.variant}, "TrainConfig.variant")
 
     def needs_plane(self) -> bool:
         """Whether the samples must carry the table plane (a height target)."""
@@ -162,14 +163,10 @@ class TrainConfig:
         return variant is not None and variant.target == "height"
 
     @classmethod
-    def from_dict(cls, values: dict) -> "TrainConfig":
-        """Build from a dict (e.g. a JSON file); lists become tuples; unknown keys are an error."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(values) - names
-        if unknown:
-            raise ValueError(f"unknown TrainConfig keys {sorted(unknown)}; expected some of {sorted(names)}")
-        fixed = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
-        return cls(**fixed)
+    def from_dict(cls, values: dict, where: str = "TrainConfig") -> "TrainConfig":
+        """Build from a dict (e.g. a JSON file) with :func:`transcg.config_dict.config_from_dict`:
+        lists become tuples; unknown keys and missing required ones are a ValueError naming ``where``."""
+        return config_from_dict(cls, values, where)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
