@@ -37,8 +37,11 @@ def _floats(text: str) -> tuple:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
-def _names(text: str) -> tuple:
-    return tuple(v.strip() for v in text.split(",") if v.strip())
+def _depth_specs(text: str) -> tuple:
+    """Depth specs, a plug-in's ``,key=value`` arguments kept with it (``grasping.depth_sources.split_depth_list``)."""
+    from grasping.depth_sources import split_depth_list
+
+    return split_depth_list(text)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-corr-px", type=float, default=d.noise_corr_px, help="noise correlation length, pixels")
     p.add_argument("--phantom", type=_floats, default=d.phantom_fraction, help="phantom fractions of the off-glass "
                    "pixels (default %(default)s)")
-    p.add_argument("--references", type=_names, default=d.references, help="depth sources placed on the axes "
+    p.add_argument("--references", type=_depth_specs, default=d.references, help="depth sources placed on the axes "
                    "(default raw,inpaint,dfnet; '' for none)")
     p.add_argument("--min-attempts", type=int, default=d.min_attempts, help="attempts per point at least (default 30)")
     p.add_argument("--min-experiments", type=int, default=d.min_experiments, help="experiments per point at least")

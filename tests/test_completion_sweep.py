@@ -250,3 +250,13 @@ def test_run_order_and_the_scripts_report_only(monkeypatch, tmp_path):
     assert f["success_80"] == {}  # no oracle yet: no curve to read
     table = (tmp_path / "out" / "completion_sweep_table.md").read_text()
     assert "| degraded:bias=0.02 | bias | 2 cm |" in table and (tmp_path / "out" / "completion_sweep.png").is_file()
+
+
+def test_references_keep_a_plugins_keyword_arguments():
+    """A plug-in reference's ``,key=value`` arguments stay with it (a naive comma split ran the plug-in
+    without its weights and then refused ``weights=...`` as a spec)."""
+    from script_loader import load_script
+
+    parser = load_script("completion_sweep").build_parser()
+    args = parser.parse_args(["--references", "raw,transcg.infer:DepthCompleter,weights=w.safetensors,gt_free=1,dfnet"])
+    assert args.references == ("raw", "transcg.infer:DepthCompleter,weights=w.safetensors,gt_free=1", "dfnet")
