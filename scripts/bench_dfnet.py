@@ -53,7 +53,8 @@ from transcg.cpu import cpu_features, omp_wait_policy, resolve_conv_path, resolv
 from transcg.evaluate import model_size_mb, peak_rss_mb
 from transcg.fast_inference import build_inference_model
 from transcg.int8 import calibrate, find_calibration, synthetic_frames
-from transcg.model import DFNet, count_parameters, load_dfnet
+from transcg.model import DFNet, count_parameters
+from transcg.weights_io import load_dfnet
 from transcg.cli import cli_errors
 
 
@@ -171,7 +172,7 @@ def main(argv=None) -> None:
 def auto_weights(folder: Path, seed: int) -> dict:
     """name -> weights file: random, the shipped ones, and the shipped ones perturbed (never seen)."""
     from transcg.infer import default_weights_path
-    from transcg.model import save_weights
+    from transcg.weights_io import save_weights
 
     torch.manual_seed(seed)
     save_weights(DFNet().eval(), folder / "random.safetensors")

@@ -32,7 +32,7 @@ from transcg.evaluate import EvalConfig, evaluate_predictor
 from transcg.infer import default_weights_path
 from transcg.int8 import Int8Config, build_int8_dfnet, calibrate, calibration_path
 from transcg.metrics import METRIC_NAMES
-from transcg.model import load_dfnet
+from transcg.weights_io import load_dfnet
 from transcg.training_data import TransCGDataset
 
 

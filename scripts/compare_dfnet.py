@@ -22,7 +22,7 @@ import torch
 
 from transcg.cli import cli_errors
 from transcg.metrics import MetricAccumulator
-from transcg.model import load_dfnet
+from transcg.weights_io import load_dfnet
 from transcg.train import model_inputs
 from transcg.training_data import TransCGDataset
 

@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 
 from transcg.convention import InputConvention
-from transcg.model import count_parameters, weights_config_path
+from transcg.model import count_parameters
+from transcg.weights_io import weights_config_path
 from transcg.official import convert_official_checkpoint
 from transcg.cli import cli_errors
 

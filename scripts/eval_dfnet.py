@@ -43,7 +43,7 @@ from transcg.infer import default_weights_path
 from transcg.int8 import find_calibration
 from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES
-from transcg.model import load_dfnet
+from transcg.weights_io import load_dfnet
 from transcg.official import load_official_dfnet
 from transcg.plugins import PluginFailure, completion_predictor, load_plugin
 from transcg.cli import cli_errors

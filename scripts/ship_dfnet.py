@@ -20,7 +20,9 @@ from pathlib import Path
 from transcg.convention import InputConvention
 from transcg.layout import read_metadata
 from transcg.infer import default_weights_path
-from transcg.model import GatedHeightDFNet, count_parameters, load_dfnet, save_weights, weights_config
+from transcg.gated_dfnet import GatedHeightDFNet
+from transcg.model import count_parameters
+from transcg.weights_io import load_dfnet, save_weights, weights_config
 from transcg.train import read_log
 from transcg.cli import cli_errors
 
@@ -75,7 +77,7 @@ def network_name(model) -> str:
     params = f"{count_parameters(model):,} parameters, input convention 'metres'"
     if isinstance(model, GatedHeightDFNet):
         c = model.settings
-        return (f"GatedHeightDFNet (transcg.model): the DFNet (TransCG) backbone with a 2-channel last conv, "
+        return (f"GatedHeightDFNet (transcg.gated_dfnet): the DFNet (TransCG) backbone with a 2-channel last conv, "
                 f"target {c.target}{f' (h_max {c.h_max_m} m)' if c.target == 'height' else ''}, "
                 f"transparency gate {'on' if c.gate else 'off'}; {params}")
     suffix = ", residual" if model.config.get("residual") else ""

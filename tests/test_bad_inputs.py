@@ -20,7 +20,8 @@ from transcg.layout import DatasetFormatError, DatasetWriter, read_intrinsics, r
 from transcg.geometry import D435
 from transcg.infer import DepthCompleter, DepthInputError
 from transcg.io import WeightsFileError
-from transcg.model import DFNet, load_dfnet, save_weights
+from transcg.model import DFNet
+from transcg.weights_io import load_dfnet, save_weights
 
 W, H = 32, 24
 

@@ -8,7 +8,7 @@ import pytest
 
 from transcg.config_dict import config_from_dict
 from transcg.convention import InputConvention
-from transcg.model import GatedHeightConfig
+from transcg.gated_dfnet import GatedHeightConfig
 from transcg.train import TrainConfig
 
 

@@ -8,7 +8,8 @@ import torch
 
 from conftest import requires_bf16
 from transcg.infer import DepthCompleter, DepthInputError, default_weights_path
-from transcg.model import DFNet, save_weights
+from transcg.model import DFNet
+from transcg.weights_io import save_weights
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

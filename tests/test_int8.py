@@ -18,7 +18,8 @@ from transcg.fast_inference import build_inference_model, resolve_dfnet_path
 from transcg.infer import DepthCompleter, default_weights_path
 from transcg.metrics import METRIC_NAMES, compute_metrics
 from dfnet_fixtures import dfnet_with_batchnorm_statistics
-from transcg.model import DFNet, load_dfnet
+from transcg.model import DFNet
+from transcg.weights_io import load_dfnet
 
 requires_int8 = pytest.mark.skipif(not cpu.cpu_features().int8, reason=cpu.cpu_features().int8_missing or "no int8")
 
@@ -166,7 +167,7 @@ def test_auto_on_this_cpu_for_the_shipped_weights():
 def uncalibrated(monkeypatch, tmp_path, tiny):
     """This CPU as one without native bf16 where int8 runs; the held-out sample as TINY_BATCH; the
     user cache in tmp; ``tiny`` saved as weights of its own (no calibration anywhere)."""
-    from transcg.model import save_weights
+    from transcg.weights_io import save_weights
 
     _features(monkeypatch, bf16=False, bf16_native=False, int8=True, winograd_faster=cpu.cpu_features().nnpack)
     monkeypatch.setattr(int8, "heldout_batch", lambda path=None: TINY_BATCH)

@@ -10,7 +10,8 @@ from conftest import requires_bf16
 from transcg.fast_inference import build_inference_model, fold_batchnorm
 from transcg.loss import DFNetLoss, LossConfig, depth_loss
 from transcg.io import WeightsFileError
-from transcg.model import DFNet, count_parameters, fill_missing_depth, load_dfnet, save_weights, weights_config_path
+from transcg.model import DFNet, count_parameters, fill_missing_depth
+from transcg.weights_io import load_dfnet, save_weights, weights_config_path
 from transcg.normals import normal_valid_mask, normals_from_depth, normals_from_depth_np
 
 
@@ -343,7 +344,7 @@ def test_flop_count_matches_design_figure():
 
 # --- GatedHeightDFNet: the DFNet backbone with a transparency gate and a height target -----------------------
 
-from transcg.model import GatedHeightConfig, GatedHeightDFNet  # noqa: E402
+from transcg.gated_dfnet import GatedHeightConfig, GatedHeightDFNet  # noqa: E402
 from transcg.loss import mask_bce  # noqa: E402
 
 SMALL = {"hidden": 16, "num_layers": 2, "growth": 4}

@@ -20,7 +20,8 @@ from script_loader import load_script
 from test_train import SIZE, _write_tiny_dataset
 from transcg.convention import InputConvention, read_convention
 from transcg.infer import DepthCompleter
-from transcg.model import DFNet, load_dfnet, save_weights, weights_config_path
+from transcg.model import DFNet
+from transcg.weights_io import load_dfnet, save_weights, weights_config_path
 from transcg.official import (OfficialCheckpointError, convert_official_checkpoint, official_key,
                               read_official_checkpoint, to_official_state_dict)
 

@@ -15,7 +15,7 @@ import torch
 from script_loader import load_script
 from transcg.checkpoint import latest_checkpoint
 from transcg.layout import DatasetWriter
-from transcg.model import load_dfnet
+from transcg.weights_io import load_dfnet
 from transcg.train import TrainConfig, read_log, train
 
 
@@ -171,7 +171,8 @@ def test_ddp_two_gloo_processes(tiny_root, tmp_path):
 
 
 def test_eval_script_prints_table_row_and_writes_error_maps(tiny_root, tmp_path, capsys):
-    from transcg.model import DFNet, save_weights
+    from transcg.model import DFNet
+    from transcg.weights_io import save_weights
 
     torch.manual_seed(0)
     weights = tmp_path / "w.safetensors"
@@ -319,7 +320,7 @@ def test_extra_data_roots_join_training_and_validation(tiny_root, tmp_path):
 
 
 def test_gated_height_variant_trains_resumes_and_loads(tiny_root, tmp_path):
-    from transcg.model import GatedHeightDFNet
+    from transcg.gated_dfnet import GatedHeightDFNet
 
     config = _config(tiny_root, tmp_path / "v", variant={"target": "height", "h_max_m": 0.2},
                      mask_bce_weight=0.1, prediction_weight=1.0, crop_size=(32, 32), loss_region="all", epochs=1)

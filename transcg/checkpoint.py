@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from transcg.io import atomic_write_text
-from transcg.model import load_dfnet, save_weights
+from transcg.weights_io import load_dfnet, save_weights
 
 CHECKPOINT_DIR = "checkpoints"
 POINTER = "last.json"

@@ -1,7 +1,7 @@
 """The input convention of a set of DFNet weights: what depth the network was trained to see.
 
 Two conventions exist, and the weights' config JSON (``metadata.input_convention``, written by
-:func:`transcg.model.save_weights`) says which one a file follows; a file without the key is ours.
+:func:`transcg.weights_io.save_weights`) says which one a file follows; a file without the key is ours.
 
 ``"metres"`` (ours, :mod:`transcg.training_data`): raw depth in metres at the working size, depth outside
 [depth_min, depth_max] set to 0; the network outputs metres.
@@ -80,9 +80,9 @@ class InputConvention:
 
 
 def read_convention(weights_path) -> InputConvention:
-    """The input convention the weights were saved with (:func:`transcg.model.weights_config`:
+    """The input convention the weights were saved with (:func:`transcg.weights_io.weights_config`:
     the file's header, else the JSON beside it); ours if neither records one."""
-    from transcg.model import weights_config
+    from transcg.weights_io import weights_config
 
     values = (weights_config(weights_path).get("metadata") or {}).get("input_convention")
     return InputConvention() if values is None else InputConvention.from_dict(values, str(weights_path))

@@ -26,7 +26,8 @@ from torch import nn
 
 from transcg.cpu import fused_ops_run, resolve_conv_path
 from transcg.int8 import Int8Calibration, auto_calibrate, build_int8_dfnet, check_failed, find_calibration
-from transcg.model import DFNet, GatedHeightDFNet
+from transcg.gated_dfnet import GatedHeightDFNet
+from transcg.model import DFNet
 from transcg.winograd import WinogradDFNet
 
 
@@ -168,7 +169,7 @@ class InferenceDFNet(nn.Module):
 
 
 class VariantInference(nn.Module):
-    """A :class:`transcg.model.GatedHeightDFNet` for inference at ``VARIANT_INFERENCE_PATH`` (fp32):
+    """A :class:`transcg.gated_dfnet.GatedHeightDFNet` for inference at ``VARIANT_INFERENCE_PATH`` (fp32):
     BatchNorm folded, conv+ReLU fused, NHWC; its ``forward`` without ``return_parts``."""
 
     def __init__(self, model: GatedHeightDFNet):

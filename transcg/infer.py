@@ -29,7 +29,9 @@ import torch.nn.functional as F
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
 from transcg.fast_inference import VariantInference, build_inference_model, resolve_dfnet_path
 from transcg.geometry import scale_intrinsics
-from transcg.model import VARIANT_INFERENCE_PATH, DFNet, load_dfnet
+from transcg.gated_dfnet import VARIANT_INFERENCE_PATH
+from transcg.model import DFNet
+from transcg.weights_io import load_dfnet
 
 #: The network's working size (width, height), as in the paper.
 WORKING_SIZE = (320, 240)
@@ -67,7 +69,7 @@ class DepthCompleter:
     ``name`` ``"dfnet"``, ``config`` the weights and the inference settings).
 
     Args:
-        weights: path to a ``.safetensors`` file from :func:`transcg.model.save_weights`, or None
+        weights: path to a ``.safetensors`` file from :func:`transcg.weights_io.save_weights`, or None
             for the packaged default weights (FileNotFoundError, with instructions, if absent).
         model: an in-memory DFNet to use instead of ``weights`` (e.g. in tests).
         device: ``"cpu"``, ``"cuda"``, ...; default CUDA when available, else CPU.
@@ -108,7 +110,7 @@ class DepthCompleter:
         # without native bf16 measures them once for weights that have none (transcg.fast_inference)
         self.precision, calibration = resolve_dfnet_path(model, precision, self.device, compile, weights_path=source,
                                                          int8_frames=int8_frames)
-        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.model)
+        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.gated_dfnet)
             self.precision = VARIANT_INFERENCE_PATH
         self.net = build_inference_model(model, self.precision, self.device, compile=compile,
                                          int8_calibration=calibration, weights_path=source)

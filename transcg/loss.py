@@ -86,7 +86,7 @@ class LossConfig:
     #: Where "huber" turns from squared to linear, metres.
     huber_delta: float = 0.05
     #: Weight of the transparency gate's BCE against the dataset's mask (a network with a gate,
-    #: :class:`transcg.model.GatedHeightDFNet`; 0: no such term). The depth term is
+    #: :class:`transcg.gated_dfnet.GatedHeightDFNet`; 0: no such term). The depth term is
     #: metres² (1e-3 at 3 cm), the BCE ~0.1–0.7 nats, so 0.01 already lets the mask lead early on.
     mask_bce_weight: float = 0.0
     #: Weight of a second depth term on a gated network's *ungated* prediction over the transparent
@@ -114,7 +114,7 @@ class DFNetLoss(torch.nn.Module):
     """L = L_d + β·L_s on a batch from :class:`transcg.training_data.TransCGDataset`.
 
     ``forward(pred, batch)``: pred (B, H, W) metres, or a network's parts dict (``depth`` (B, H, W)
-    metres and ``mask_logit`` (B, H, W) or None, :class:`transcg.model.GatedHeightDFNet`);
+    metres and ``mask_logit`` (B, H, W) or None, :class:`transcg.gated_dfnet.GatedHeightDFNet`);
     batch holds ``depth_gt`` (B, H, W), ``loss_mask`` (B, H, W) bool, ``depth_gt_mask`` (B, H, W)
     bool (the transparent mask, read when ``mask_weight`` is not 1 and for the gate's BCE) and
     ``fx, fy, cx, cy`` (B,). Returns ``(loss, parts)`` where parts is ``{"loss": ..,

@@ -30,7 +30,8 @@ from pathlib import Path
 import torch
 
 from transcg.convention import InputConvention
-from transcg.model import DFNet, save_weights
+from transcg.model import DFNet
+from transcg.weights_io import save_weights
 
 #: Prefix DataParallel adds to every key of a wrapped model's state dict.
 DATA_PARALLEL_PREFIX = "module."

@@ -2,7 +2,7 @@
 
 A table-top view's raw depth is right on the table (the sensor fails on the glass, not on the
 cloth), so the plane fitted to it is a frame that hardly moves with the camera: a glass is 0–0.3 m
-above it from every viewpoint, where its depth runs 0.4–1.5 m. :class:`transcg.model.GatedHeightDFNet`
+above it from every viewpoint, where its depth runs 0.4–1.5 m. :class:`transcg.gated_dfnet.GatedHeightDFNet`
 predicts that height and turns it back into depth here.
 
 Convention (camera frame, OpenCV: x right, y down, z forward, metres): the plane is

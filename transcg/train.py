@@ -45,7 +45,9 @@ from transcg.training_data import MASK_CROP_PROB, DatasetUnion, TransCGDataset, 
 from transcg.loss import DFNetLoss, LossConfig
 from transcg.metrics import MetricAccumulator
 from transcg.io import atomic_write_text
-from transcg.model import INITS, DFNet, GatedHeightConfig, GatedHeightDFNet, load_dfnet, save_weights
+from transcg.gated_dfnet import GatedHeightConfig, GatedHeightDFNet
+from transcg.model import INITS, DFNet
+from transcg.weights_io import load_dfnet, save_weights
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,7 @@ class TrainConfig:
     #: or a fine-tune after a finished run. A checkpoint in ``out_dir`` (resuming) takes precedence.
     #: For a ``variant`` run, DFNet weights start every backbone layer but the last convolution.
     init_weights: str | None = None
-    #: Train :class:`transcg.model.GatedHeightDFNet` with these ``GatedHeightConfig`` fields
+    #: Train :class:`transcg.gated_dfnet.GatedHeightDFNet` with these ``GatedHeightConfig`` fields
     #: (e.g. ``{"target": "height", "gate": true}``) instead of ``model``'s DFNet; None: DFNet.
     variant: dict | None = None
     #: Weight of the gate's BCE against the transparent mask (``LossConfig.mask_bce_weight``).
@@ -238,7 +240,7 @@ class StepRunner:
 
     def forward(self, net, batch: dict):
         """Predicted depth (B, H, W) float32 metres; a variant network's parts dict
-        (:class:`transcg.model.GatedHeightDFNet`, ``return_parts``), which the loss reads."""
+        (:class:`transcg.gated_dfnet.GatedHeightDFNet`, ``return_parts``), which the loss reads."""
         rgb = batch["rgb"].contiguous(memory_format=self.memory_format)
         with torch.autocast(self.device_type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
             out = net(rgb, batch["depth"], **model_inputs(net, batch, parts=True))
