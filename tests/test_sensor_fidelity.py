@@ -72,8 +72,26 @@ def test_sample_counts_known_answer():
     assert n["opaque"] == 3 and n["opaque_missing"] == 1  # 2.0 m is out of range
     assert np.allclose(np.sort(n["rel_err"]), [0.01, 0.02])
     assert n["clear"] == 2 and n["clear_failed"] == 2  # missing, and 10 cm off
+    assert n["clear_all"] == 2 and n["clear_failed_all"] == 2
     with pytest.raises(ValueError, match="one shape"):
         sample_counts(raw, gt[:, :3], mask, mask)
+
+
+def test_clear_glass_is_judged_only_where_seeing_through_is_wrong():
+    """A glass floor 5 mm above the table: a sensor that sees through ranges it "right" by geometry,
+    so that pixel is not judged; where the table lies 10 cm behind, it is."""
+    gt = np.array([[0.800, 0.800, 0.800]], np.float32)
+    behind = np.array([[0.805, 0.900, 0.0]], np.float32)  # the table 5 mm / 10 cm behind; nothing
+    refracted = np.array([[0.0, 0.95, 0.0]], np.float32)
+    raw = np.array([[0.805, 0.900, 0.0]], np.float32)  # the sensor saw through everywhere, or nothing
+    clear = np.ones((1, 3), bool)
+    n = sample_counts(raw, gt, clear, clear, through_m=(behind, refracted))
+    assert n["clear_all"] == 3 and n["clear_failed_all"] == 2  # the floor pixel reads "right"
+    assert n["clear"] == 2 and n["clear_failed"] == 2          # judged where it can fail: both failed
+    refracted_close = np.array([[0.0, 0.805, 0.0]], np.float32)  # the refracted path lands on the glass too
+    assert sample_counts(raw, gt, clear, clear, through_m=(behind, refracted_close))["clear"] == 1
+    with pytest.raises(ValueError, match="one shape"):
+        sample_counts(raw, gt, clear, clear, through_m=(behind[:, :2],))
 
 
 def test_dataset_rates_needs_a_dataset(tmp_path):

@@ -7,7 +7,12 @@ camera (1 = D435, 2 = L515):
   the fraction without depth and the median relative error ``|raw − gt| / gt`` of the others;
 * on **clear-glass** pixels (targets of the library's ``clear`` family, found by re-rendering the
   instance map from the saved scene and trajectory): the fraction that is missing or more than
-  ``max(1 cm, 1 %)`` off (the rule of :class:`sim.sensors.FailureCode`).
+  ``max(1 cm, 1 %)`` off (the rule of :class:`sim.sensors.FailureCode`), judged only where a sensor
+  that sees through the glass would be told apart from one that ranges it: where the surface behind
+  the glass, straight on or refracted (:func:`sim.sensors.trace_references`), lies within that
+  tolerance of the glass itself (a container's thin floor on the table, seen from above), seeing
+  through *is* ranging the glass, and the pixel says nothing about the sensor. ``clear_failed_all``
+  keeps the figure over every clear pixel (docs/sensors.md#clear-glass-judged-where-it-can-fail).
 
 These are the figures of issue 17's acceptance: D435 opaque missing ≤ 5 %, median relative error
 ≤ 1 %; L515 opaque missing ≤ 2 %; clear glass ≥ 80 % missing or wrong.
@@ -43,26 +48,37 @@ def _clear_instances(scene, lookup) -> list[int]:
 
 
 def sample_counts(raw_m: np.ndarray, gt_m: np.ndarray, mask: np.ndarray, clear: np.ndarray,
-                  near_m: float = 0.4, far_m: float = 1.2) -> dict:
+                  near_m: float = 0.4, far_m: float = 1.2, through_m: tuple = ()) -> dict:
     """Pixel counts of one sample (see the module docstring).
 
     Args:
         raw_m, gt_m: H×W float32 raw and ground-truth depth (m, 0 = none); mask: H×W bool target
             pixels; clear: H×W bool clear-glass pixels.
+        through_m: H×W depths (m, 0 = none) a sensor that sees through the glass would measure
+            (``References.behind_m``, ``refracted_m``); a clear pixel where one of them lies within
+            the failure tolerance of ``gt_m`` is not judged. Empty: every clear pixel is judged.
     Returns:
         ``opaque`` (pixels), ``opaque_missing``, ``rel_err`` (1-D float array of the valid opaque
-        pixels' relative errors), ``clear`` (pixels), ``clear_failed``.
+        pixels' relative errors), ``clear`` and ``clear_failed`` (the judged clear pixels and the
+        failed ones), ``clear_all`` and ``clear_failed_all`` (the same over every clear pixel).
     """
-    if not (raw_m.shape == gt_m.shape == mask.shape == clear.shape):
-        raise ValueError(f"raw, gt, mask and clear must share one shape, got {raw_m.shape}, {gt_m.shape}, "
-                         f"{mask.shape}, {clear.shape}")
+    shapes = {raw_m.shape, gt_m.shape, mask.shape, clear.shape, *(t.shape for t in through_m)}
+    if len(shapes) != 1:
+        raise ValueError(f"raw, gt, mask, clear and through_m must share one shape, got {raw_m.shape}, "
+                         f"{gt_m.shape}, {mask.shape}, {clear.shape}, {[t.shape for t in through_m]}")
     opaque = ~mask & (gt_m >= near_m) & (gt_m <= far_m)
     valid = opaque & (raw_m > 0)
     glass = clear & (gt_m > 0)
-    wrong = (raw_m == 0) | (np.abs(raw_m - gt_m) > np.maximum(0.01, 0.01 * gt_m))
+    tolerance = np.maximum(0.01, 0.01 * gt_m)
+    wrong = (raw_m == 0) | (np.abs(raw_m - gt_m) > tolerance)
+    seen_through_is_right = np.zeros_like(glass)
+    for t in through_m:
+        seen_through_is_right |= (t > 0) & (np.abs(t - gt_m) <= tolerance)
+    judged = glass & ~seen_through_is_right
     return {"opaque": int(opaque.sum()), "opaque_missing": int((opaque & (raw_m == 0)).sum()),
             "rel_err": (np.abs(raw_m[valid] - gt_m[valid]) / gt_m[valid]).astype(np.float32),
-            "clear": int(glass.sum()), "clear_failed": int((glass & wrong).sum())}
+            "clear": int(judged.sum()), "clear_failed": int((judged & wrong).sum()),
+            "clear_all": int(glass.sum()), "clear_failed_all": int((glass & wrong).sum())}
 
 
 def dataset_rates(root, near_m: float = 0.4, far_m: float = 1.2) -> dict:
@@ -74,12 +90,14 @@ def dataset_rates(root, near_m: float = 0.4, far_m: float = 1.2) -> dict:
     Returns:
         ``{"d435": {...}, "l515": {...}}``, each with ``samples``, ``opaque_missing`` (fraction of
         all opaque pixels in range), ``worst_sample_missing``, ``opaque_median_rel_err``,
-        ``clear_pixels`` and ``clear_failed`` (fraction; NaN without clear glass in view).
+        ``clear_pixels`` and ``clear_failed`` (fraction of the judged clear pixels; NaN without any),
+        ``clear_pixels_all`` and ``clear_failed_all`` (over every clear pixel).
     """
     from sim.generate.worker import camera_pose, scene_json_path, trajectory_path
     from sim.objects import get_object
     from sim.render import RenderConfig, Renderer
     from sim.scene import Scene
+    from sim.sensors import trace_references
     from transcg.layout import read_sample
     from transcg.geometry import CAMERAS
 
@@ -88,8 +106,7 @@ def dataset_rates(root, near_m: float = 0.4, far_m: float = 1.2) -> dict:
     if not scenes:
         raise FileNotFoundError(f"{root}: no scene folders (scene1, scene2, …) of a generated dataset")
     renderer = Renderer(RenderConfig(quality="preview"))
-    acc = {c: {"samples": 0, "opaque": 0, "opaque_missing": 0, "rel": [], "clear": 0, "clear_failed": 0,
-               "worst": 0.0} for c in CAMERA_NAMES}
+    acc = {c: {"samples": 0, "rel": [], "worst": 0.0, **dict.fromkeys(COUNTED, 0)} for c in CAMERA_NAMES}
     for sid in scenes:
         scene = Scene.from_json(scene_json_path(root, sid))
         trajectory = np.load(trajectory_path(root, sid), allow_pickle=False)
@@ -100,12 +117,17 @@ def dataset_rates(root, near_m: float = 0.4, far_m: float = 1.2) -> dict:
                     continue
                 s = read_sample(root, sid, pid, camera, with_normals=False, with_poses=False)
                 h, w = s.depth_m.shape
-                gt = renderer.render_ground_truth(scene, camera_pose(trajectory[pid], camera),
-                                                  CAMERAS[camera].scaled_K(w, h), (w, h))
-                n = sample_counts(s.depth_m, s.depth_gt_m, s.mask, np.isin(gt.instance, clear_ids), near_m, far_m)
+                pose, K = camera_pose(trajectory[pid], camera), CAMERAS[camera].scaled_K(w, h)
+                gt = renderer.render_ground_truth(scene, pose, K, (w, h))
+                clear = np.isin(gt.instance, clear_ids)
+                through = ()
+                if clear.any():
+                    refs = trace_references(renderer.mitsuba_scene(scene, include_lights=False), pose, K, (w, h))
+                    through = (refs.behind_m, refs.refracted_m)
+                n = sample_counts(s.depth_m, s.depth_gt_m, s.mask, clear, near_m, far_m, through)
                 a = acc[camera]
                 a["samples"] += 1
-                for k in ("opaque", "opaque_missing", "clear", "clear_failed"):
+                for k in COUNTED:
                     a[k] += n[k]
                 a["rel"].append(n["rel_err"])
                 a["worst"] = max(a["worst"], n["opaque_missing"] / max(n["opaque"], 1))
@@ -119,7 +141,13 @@ def _rates(a: dict) -> dict:
             "worst_sample_missing": a["worst"],
             "opaque_median_rel_err": float(np.median(rel)) if len(rel) else float("nan"),
             "clear_pixels": a["clear"],
-            "clear_failed": a["clear_failed"] / a["clear"] if a["clear"] else float("nan")}
+            "clear_failed": a["clear_failed"] / a["clear"] if a["clear"] else float("nan"),
+            "clear_pixels_all": a["clear_all"],
+            "clear_failed_all": a["clear_failed_all"] / a["clear_all"] if a["clear_all"] else float("nan")}
+
+
+#: The pixel counts :func:`dataset_rates` adds up over a dataset's samples.
+COUNTED = ("opaque", "opaque_missing", "clear", "clear_failed", "clear_all", "clear_failed_all")
 
 
 # --- acceptance as a distribution over seeds (issue 28) -------------------------------------------
