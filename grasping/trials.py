@@ -237,9 +237,16 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float] 
 
 
 def counts(n_objects: int, n_attempts: int, n_grasped: int, n_success: int) -> dict:
-    """The Table V figures from raw counts (rates and intervals ``None`` when undefined)."""
+    """The Table V figures from raw counts (rates and intervals ``None`` when undefined).
+
+    ``paper_success_rate`` is the paper's objects / attempts only where every object was grasped:
+    its formula assumes so (all the paper's experiments clear the table), and an experiment that
+    ends early would read above 1. Elsewhere it is ``None`` (see :data:`PAPER_SUCCESS_FOOTNOTE`);
+    ``success_rate`` (successes / attempts) is always defined where there were attempts.
+    """
+    paper = _rate(n_objects, n_attempts) if n_grasped == n_objects else None
     return {"num_objects": n_objects, "num_attempts": n_attempts, "num_grasped": n_grasped,
-            "num_successes": n_success, "paper_success_rate": _rate(n_objects, n_attempts),
+            "num_successes": n_success, "paper_success_rate": paper,
             "success_rate": _rate(n_success, n_attempts), "success_ci95": _as_list(wilson_interval(n_success, n_attempts)),
             "completion_rate": _rate(n_grasped, n_objects),
             "completion_ci95": _as_list(wilson_interval(n_grasped, n_objects))}
@@ -360,7 +367,8 @@ PAPER_SUCCESS_FOOTNOTE = ("paper success = objects / attempts, the paper's formu
 
 def paper_success_cell(c: dict, pct, dash: str) -> str:
     """The "paper success" cell of the counts ``c``: ``pct(objects / attempts)`` where every object
-    was grasped, else ``dash`` (see :data:`PAPER_SUCCESS_FOOTNOTE`)."""
+    was grasped, else ``dash`` (see :data:`PAPER_SUCCESS_FOOTNOTE`). ``c`` may come from a JSON
+    written before :func:`counts` stored ``None`` there (a value above 1): the counts decide."""
     if c["paper_success_rate"] is None or c["num_grasped"] != c["num_objects"]:
         return dash
     return pct(c["paper_success_rate"])

@@ -16,8 +16,8 @@ import pytest
 from grasping.device_protocols import Frame
 from grasping.execute import GraspOutcome
 from grasping.grasp_group import Grasp
-from grasping.trials import (AttemptResult, ProtocolState, TrialConfig, format_table_v, results_dict, wilson_interval,
-                             run_experiment, write_csv, write_json)
+from grasping.trials import (AttemptResult, ProtocolState, TrialConfig, format_table_v, paper_success_cell,
+                             results_dict, run_experiment, wilson_interval, write_csv, write_json)
 from script_loader import load_script
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,6 +67,7 @@ def test_protocol_ends_when_one_object_fails_three_times():
     assert exp.end_reason == "failed" and len(exp.attempts) == 4 and exp.grasped == (1,)
     assert exp.counts["completion_rate"] == pytest.approx(1 / 3)
     assert exp.counts["success_rate"] == pytest.approx(1 / 4)  # successful attempts / attempts
+    assert exp.counts["paper_success_rate"] is None  # objects left: the paper's formula does not apply
 
 
 def test_no_grasp_and_attempt_limit_end_experiments():
@@ -99,16 +100,22 @@ def test_table_v_json_and_csv_add_up(tmp_path):
     assert data["total"] == results_dict(runs, {})["total"]
     assert data["total"]["num_attempts"] == sum(e["num_attempts"] for e in data["experiments"]) == 6
     assert data["total"]["success_rate"] == pytest.approx(5 / 6)
+    # every object grasped: the paper's objects / attempts is defined and kept, per experiment and in total
+    assert data["total"]["paper_success_rate"] == pytest.approx(5 / 6)
+    assert [e["paper_success_rate"] for e in data["experiments"]] == pytest.approx([1.0, 3 / 4])
     rows = list(csv.DictReader((tmp_path / "r.csv").open()))
     assert len(rows) == 6 and [r["kind"] for r in rows].count("success") == 5
     assert all(r["contact"] == "" for r in rows)
 
 
 def test_paper_and_our_success_rates_differ_when_objects_are_left():
-    # 3 objects; object 1 fails three times: paper 3 objects / 3 attempts = 100 %, ours 0 / 3.
+    # 3 objects; object 1 fails three times: the paper's 3 objects / 3 attempts would read 100 %,
+    # but its formula assumes every object grasped, so it is not defined here; ours is 0 / 3.
     exp = run_experiment(ScriptedTable([1, 2, 3], [("empty", 1)] * 3), lambda f: ROW)
     c = exp.counts
-    assert c["paper_success_rate"] == 1.0 and c["success_rate"] == 0.0 and c["completion_rate"] == 0.0
+    assert c["paper_success_rate"] is None and c["success_rate"] == 0.0 and c["completion_rate"] == 0.0
+    assert paper_success_cell(c, str, "-*") == "-*"
+    assert json.loads(json.dumps(c))["paper_success_rate"] is None  # JSON null
     assert c["success_ci95"] == pytest.approx([0.0, 0.5615], abs=1e-4)
 
 
