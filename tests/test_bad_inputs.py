@@ -16,7 +16,8 @@ import trimesh
 from script_loader import load_script
 from sim.objects.user_folder import UserObjectsError, objects_from_folder
 from sim.objects.user_mesh import MeshLoadError, MeshRepairError, MeshUnitsError, load_user_mesh
-from transcg.layout import DatasetFormatError, DatasetWriter, read_intrinsics, read_sample, sample_index
+from transcg.layout import DatasetFormatError, read_intrinsics, read_sample, sample_index
+from transcg.layout_writer import DatasetWriter
 from transcg.geometry import D435
 from transcg.infer import DepthCompleter, DepthInputError
 from transcg.io import WeightsFileError

@@ -9,8 +9,8 @@ import torch
 from PIL import Image
 
 from transcg.training_data import Augmentation, TransCGDataset, augment
-from transcg.layout import (DatasetFormatError, DatasetWriter, read_intrinsics, read_metadata, read_sample,
-                             sample_index)
+from transcg.layout import DatasetFormatError, read_intrinsics, read_metadata, read_sample, sample_index
+from transcg.layout_writer import DatasetWriter
 from transcg.geometry import D435, L515
 
 W, H = 64, 48

@@ -218,7 +218,7 @@ def test_example_converts_a_torch_checkpoint(tmp_path):
 
 def _tiny_dataset(root: Path, size=(64, 48)) -> Path:
     """One test scene × 2 views of camera 1: a plane at 0.8 m with a box the sensor misses."""
-    from transcg.layout import DatasetWriter
+    from transcg.layout_writer import DatasetWriter
 
     w, h = size
     writer = DatasetWriter(root, image_size=size)

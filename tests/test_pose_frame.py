@@ -16,8 +16,8 @@ from sim.generate.runner import MANIFEST, OldPoseFrameError, sample_paths
 from sim.generate.worker import camera_pose, object_poses, scene_json_path, trajectory_path
 from sim.scene import Scene
 from transcg.geometry import make_pose
-from transcg.layout import (CAMERA_TRANSFORM_FILE, DatasetFormatError, DatasetWriter, read_intrinsics,
-                            read_sample, sample_dir)
+from transcg.layout import CAMERA_TRANSFORM_FILE, DatasetFormatError, read_intrinsics, read_sample, sample_dir
+from transcg.layout_writer import DatasetWriter
 from transcg.verify import PoseFrameConfig, check_pose_frames, load_target_vertices, mask_agreement
 
 #: The smallest generated dataset that has an isolated and a cluttered scene (one viewpoint each).

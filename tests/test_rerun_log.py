@@ -269,7 +269,7 @@ def test_view_dataset_records_samples_with_meshes_at_their_poses(tmp_path):
     pytest.importorskip("rerun")
     import trimesh
 
-    from transcg.layout import DatasetWriter
+    from transcg.layout_writer import DatasetWriter
 
     w, h = 64, 48
     root = tmp_path / "data"

@@ -14,7 +14,7 @@ import torch
 
 from script_loader import load_script
 from transcg.checkpoint import latest_checkpoint
-from transcg.layout import DatasetWriter
+from transcg.layout_writer import DatasetWriter
 from transcg.weights_io import load_dfnet
 from transcg.train import TrainConfig, read_log, train
 

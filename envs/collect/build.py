@@ -15,7 +15,8 @@ from envs.collect.pipeline import (CollectConfig, annotate_objects, calibrate_tr
                                    capture_viewpoints, load_capture, object_poses, work_dir)
 from transcg.collect import pose_error
 from transcg.geometry import invert_pose
-from transcg.layout import DatasetWriter, sample_dir
+from transcg.layout import sample_dir
+from transcg.layout_writer import DatasetWriter
 from transcg.io import atomic_path, atomic_write_json, atomic_write_png
 from transcg.verify import check_frame
 

@@ -23,7 +23,8 @@ from sim.generate.plan import plan_scenes, plan_work
 from sim.generate.presets import GeneratorConfig
 from sim.generate.worker import ViewpointWorker, build_scene, camera_to_camera, sample_complete, scene_json_path
 from sim.scene import Scene
-from transcg.layout import DatasetWriter, read_sample, sample_dir
+from transcg.layout import read_sample, sample_dir
+from transcg.layout_writer import DatasetWriter
 from transcg.geometry import CAMERAS
 from transcg.io import atomic_write_json
 from transcg.verify import VerifyConfig, check_frame

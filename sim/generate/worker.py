@@ -19,7 +19,8 @@ from sim.generate.presets import GeneratorConfig
 from sim.render import RenderConfig, Renderer
 from sim.scene import Scene, make_scene, viewpoint_trajectory
 from sim.sensors import labels_from_references
-from transcg.layout import POSE_CAMERA, DatasetWriter, sample_dir
+from transcg.layout import POSE_CAMERA, sample_dir
+from transcg.layout_writer import DatasetWriter
 from transcg.geometry import CAMERAS, invert_pose, make_pose
 from transcg.io import atomic_save_npy
 
