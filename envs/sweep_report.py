@@ -235,7 +235,21 @@ def _marker(img, r, x: int, py, colour) -> None:
             cv2.line(img, (x + dx, py(ci[0])), (x + dx, py(ci[1])), colour, 1)
         cv2.circle(img, (x + dx, py(rate)), 5, colour, -1 if filled else 1, cv2.LINE_AA)
     if r.point.kind == "reference":
-        cv2.putText(img, r.point.spec, (x + 8, py(c["success_rate"]) - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1)
+        cv2.putText(img, plot_label(r.point.spec), (x + 8, py(c["success_rate"]) - 8), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.45, colour, 1)
+
+
+def plot_label(spec: str) -> str:
+    """A reference's label on the plot: its spec, or for a plug-in ``FACTORY(file stem)`` of the
+    first argument that names a file (``transcg.infer:DepthCompleter,weights=runs/x.safetensors`` ->
+    ``DepthCompleter(x)``): the whole spec runs across the other points."""
+    from transcg.plugins import is_plugin_spec, parse_plugin_spec
+
+    if not is_plugin_spec(spec):
+        return spec
+    _, factory, kwargs = parse_plugin_spec(spec)
+    files = [Path(v).stem for v in kwargs.values() if isinstance(v, str) and Path(v).suffix]
+    return f"{factory}({files[0]})" if files else factory
 
 
 def write_sweep_outputs(results, out_dir, config: dict, command: str, wall_s: float) -> dict[str, Path]:

@@ -260,3 +260,11 @@ def test_references_keep_a_plugins_keyword_arguments():
     parser = load_script("completion_sweep").build_parser()
     args = parser.parse_args(["--references", "raw,transcg.infer:DepthCompleter,weights=w.safetensors,gt_free=1,dfnet"])
     assert args.references == ("raw", "transcg.infer:DepthCompleter,weights=w.safetensors,gt_free=1", "dfnet")
+
+
+def test_plot_labels_of_plugins_are_short():
+    from envs.sweep_report import plot_label
+
+    assert plot_label("raw") == "raw" and plot_label("degraded:bias=0.02") == "degraded:bias=0.02"
+    assert plot_label("transcg.infer:DepthCompleter,weights=runs/standing-e17.safetensors") == "DepthCompleter(standing-e17)"
+    assert plot_label("docs/examples/my_completion.py:make_completion,scale=0.5") == "make_completion"
