@@ -23,7 +23,7 @@ from transcg.infer import default_weights_path
 from transcg.gated_dfnet import GatedHeightDFNet
 from transcg.model import count_parameters
 from transcg.weights_io import load_dfnet, save_weights, weights_config
-from transcg.train import read_log
+from transcg.train_log import read_log
 from transcg.cli import cli_errors
 
 

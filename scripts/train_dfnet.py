@@ -5,7 +5,7 @@
     python scripts/train_dfnet.py --config my.json --epochs 10 --batch-size 8
     torchrun --nproc_per_node 4 scripts/train_dfnet.py --data-root ... --out-dir ...   # DDP
 
-Every field of ``transcg.train.TrainConfig`` is a flag (``--max-steps-per-epoch``, ``--no-augment``,
+Every field of ``transcg.train_config.TrainConfig`` is a flag (``--max-steps-per-epoch``, ``--no-augment``,
 ``--milestones 5 15 25 35``, ``--model '{"hidden": 64}'``); a JSON ``--config`` file gives defaults
 that the flags override. Re-running the same command resumes from the last checkpoint.
 """
@@ -22,7 +22,8 @@ from pathlib import Path
 # cores (see transcg.train); the user's own setting wins
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from transcg.train import TrainConfig, train  # noqa: E402
+from transcg.train import train  # noqa: E402
+from transcg.train_config import TrainConfig
 from transcg.cli import cli_errors
 
 

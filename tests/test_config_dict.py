@@ -9,7 +9,7 @@ import pytest
 from transcg.config_dict import config_from_dict
 from transcg.convention import InputConvention
 from transcg.gated_dfnet import GatedHeightConfig
-from transcg.train import TrainConfig
+from transcg.train_config import TrainConfig
 
 
 @dataclass(frozen=True)

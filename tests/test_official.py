@@ -237,7 +237,8 @@ def test_official_initialisation_is_xavier_normal_on_dense_blocks():
 
 def test_train_config_init_reaches_the_model(tmp_path, monkeypatch):
     import transcg.model
-    from transcg.train import TrainConfig, train
+    from transcg.train import train
+    from transcg.train_config import TrainConfig
 
     calls = []
     real = transcg.model.official_init

@@ -16,7 +16,9 @@ from script_loader import load_script
 from transcg.checkpoint import latest_checkpoint
 from transcg.layout_writer import DatasetWriter
 from transcg.weights_io import load_dfnet
-from transcg.train import TrainConfig, read_log, train
+from transcg.train import train
+from transcg.train_config import TrainConfig
+from transcg.train_log import read_log
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -1,6 +1,6 @@
 """Configuration dataclasses from plain dicts (a JSON file, the config in a weights file).
 
-One set of rules for every config that is read back from JSON (:class:`transcg.train.TrainConfig`,
+One set of rules for every config that is read back from JSON (:class:`transcg.train_config.TrainConfig`,
 :class:`transcg.gated_dfnet.GatedHeightConfig`, :class:`transcg.convention.InputConvention`), so
 that a typo in a key is refused the same way everywhere instead of being dropped or surfacing as
 a ``TypeError`` from the dataclass's constructor.
