@@ -18,7 +18,8 @@ over the split) and their largest relative difference from fp32, and the achieve
 this machine's own fp32/bf16 matmul GFLOP/s measured in the same run (int8 rows: against fp32's). "CPU ms" is the process CPU time per frame (on 1 thread: about the idle-machine wall time).
 The last line is one JSON object; ``ms_per_frame`` is the fastest configuration whose metrics
 match fp32 within 1 %, ``dfnet_path`` what ``precision="auto"`` runs here
-(:func:`transcg.cpu.resolve_conv_path`). bf16 configurations run only where this CPU has native bf16 (see
+(``transcg.fast_inference.resolve_dfnet_path``'s rule: int8 also for weights without a
+calibration on a CPU without native bf16, which it calibrates on first use). bf16 configurations run only where this CPU has native bf16 (see
 ``transcg.cpu``); elsewhere they would be emulated, many times slower than fp32.
 
 ``--train`` instead times optimiser steps of each CPU training option (full 320×240 frames or
@@ -163,10 +164,20 @@ def main(argv=None) -> None:
         "achieved_ratio": round(rows[best]["gflops_s"] / rows[best]["roofline"], 3),
         "params": count_parameters(model), "size_mb": round(model_size_mb(model), 3),
         "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, **cpu_features().to_dict(),
-        "dfnet_path": AUTO_CONFIG[resolve_conv_path("auto", int8_calibrated=int8_source == "weights")],
+        "dfnet_path": AUTO_CONFIG[auto_path(int8_source == "weights")],
         "int8_scales_from": int8_source, "metric_frames": str(args.data_root or "synthetic"),
         "omp_wait_policy": omp_wait_policy(), "load_avg_1min": round(os.getloadavg()[0], 2),
     }))
+
+
+def auto_path(calibrated: bool) -> str:
+    """What ``precision="auto"`` runs here (``transcg.fast_inference.resolve_dfnet_path``'s rule,
+    without calibrating): weights without a calibration, on a CPU without native bf16, are
+    calibrated on first use, so they get int8 too (unless that check fails, which ``--auto`` measures)."""
+    if calibrated or resolve_conv_path("auto", int8_calibrated=True) != "int8":
+        return resolve_conv_path("auto", int8_calibrated=calibrated)
+    without = resolve_conv_path("auto", int8_calibrated=False)
+    return "int8" if without in ("winograd", "fp32") else without
 
 
 def auto_weights(folder: Path, seed: int) -> dict:

@@ -24,7 +24,7 @@ def write_log(out_dir: Path, rows: list[dict]) -> None:
 
 
 def read_log(out_dir) -> list[dict]:
-    """The rows of a run's ``log.csv`` (values as floats where they parse), [] if none."""
+    """The rows of a run's ``log.csv`` (values as ints, else floats, where they parse; empty cells stay ""), [] if none."""
     path = Path(out_dir) / "log.csv"
     if not path.is_file():
         return []
