@@ -130,15 +130,17 @@ def test_ir_points_reach_drjit_aligned_and_unchanged():
     """The D435 transport hands Dr.Jit 64-byte-aligned columns (one compiled kernel whatever the
     address numpy chose) with the same values."""
     from sim.mitsuba_setup import ensure_variant
-    from sim.sensors.ir_transport import _aligned, _dr_points
+    from sim.sensors.jit import aligned, dr_index, to_dr_points
 
     mi = ensure_variant()
     rng = np.random.default_rng(0)
     for n in (1, 7, 1001):
         x = rng.standard_normal(n + 1).astype(np.float32)[1:]  # a view at an odd address
-        y = _aligned(x)
+        y = aligned(x)
         assert y.ctypes.data % 64 == 0 and y.dtype == np.float32 and np.array_equal(x, y)
+    idx = np.arange(1, 8)[1:]  # int64, as np.nonzero gives
+    assert np.array_equal(np.asarray(dr_index(mi, idx)), idx)
     p = rng.standard_normal((33, 3))
-    P = _dr_points(mi, p)
+    P = to_dr_points(mi, p)
     np.testing.assert_array_equal(np.stack([np.asarray(P.x), np.asarray(P.y), np.asarray(P.z)], 1),
                                   p.astype(np.float32))

@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: entry point -> (argv builder from a scratch folder, a pattern the error line must contain).
 #: "scripts/x.py" runs the script; "-m pkg" runs the package's __main__.
 ROWS = {
+    "scripts/bench_capture.py": (lambda t: ["--baseline", f"{t}/no_tree"], "no_tree"),
     "scripts/bench_dfnet.py": (lambda t: ["--weights", f"{t}/none.safetensors"], "none.safetensors"),
     "scripts/bench_grasp.py": (lambda t: ["--weights", f"{t}/none.safetensors"], "none.safetensors"),
     "scripts/bench_render.py": (lambda t: ["--repeats", "0"], "--repeats must be >= 1"),

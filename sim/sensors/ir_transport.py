@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.sensors import tracing
+from sim.sensors.jit import to_dr_points
 from sim.sensors.pattern import DotPattern
 
 _LAYER_TEXELS = 8  # texel-layer thickness along the dominant normal axis, in texels
@@ -120,8 +121,8 @@ def photon_pass(scene, projector: Projector, photons_per_pixel: int, texel_m: fl
     R = projector.T_world_proj[:3, :3]
     centre = np.broadcast_to(projector.origin, (len(us), 3))
     dirs = _pixel_dirs(pat.K, us.astype(float), vs.astype(float), R)
-    first = tracing.intersect(scene, centre, dirs, albedo=False)
-    keep = (first.kind == tracing.DIELECTRIC) | (first.kind == tracing.SPECULAR)
+    first = tracing.surface_kind(scene, centre, dirs)
+    keep = (first == tracing.DIELECTRIC) | (first == tracing.SPECULAR)
     us, vs = us[keep], vs[keep]
     per_pixel = int(max(1, min(photons_per_pixel, max_photons // max(len(us), 1))))
     scale = 1.0 / per_pixel
@@ -173,7 +174,7 @@ def direct_irradiance(scene, projector: Projector, p: np.ndarray, n: np.ndarray,
     import drjit as dr
 
     pat = projector.pattern
-    P, N = _dr_points(mi, p), _dr_points(mi, n)
+    P, N = to_dr_points(mi, p), to_dr_points(mi, n)
     # The pose enters as opaque values (kernel parameters): as literals, every new projector pose
     # compiled new LLVM kernels (the D435's LLVM time was most of its capture).
     o = dr.opaque(mi.Point3f, [float(c) for c in projector.origin])
@@ -205,32 +206,6 @@ def direct_irradiance(scene, projector: Projector, p: np.ndarray, n: np.ndarray,
         idx = np.nonzero(blocked_np)[0]
         origin = np.broadcast_to(projector.origin, (len(idx), 3))
         out[idx] = e_np[idx] * tracing.straight_transmittance(scene, p[idx], n[idx], origin)
-    return out
-
-
-def _dr_points(mi, a: np.ndarray):
-    """(N, 3) numpy → ``mi.Point3f`` from three separate contiguous float32 columns.
-
-    Why not ``tracing.to_dr_points``: its rows are slices of one (3, N) buffer, which Dr.Jit reads
-    with the offsets N and 2N compiled into the kernel as constants, so every new number of
-    points (every capture, every bounce) compiled a new LLVM kernel (measured: 34-44 kernel-cache
-    misses per D435 capture, most of its LLVM time). Same values, same results.
-    """
-    a = np.asarray(a, dtype=np.float32)
-    return mi.Point3f(*(mi.Float(_aligned(a[:, i])) for i in range(3)))
-
-
-def _aligned(x: np.ndarray, align: int = 64) -> np.ndarray:
-    """A contiguous float32 copy of ``x`` starting on an ``align``-byte boundary.
-
-    Dr.Jit reads numpy memory in place and compiles aligned or unaligned loads by the address it
-    gets, so arrays at random alignments gave up to 2^inputs variants of one kernel, each compiled
-    anew by LLVM.
-    """
-    buf = np.empty(len(x) + align // 4, np.float32)
-    start = (-buf.ctypes.data % align) // 4
-    out = buf[start:start + len(x)]
-    out[:] = x
     return out
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.mitsuba_setup import ensure_variant
+from sim.sensors.jit import channels, dr_float, gather_lanes, kernels, to_dr_points, to_numpy3
 
 NONE, DIFFUSE, DIELECTRIC, SPECULAR = 0, 1, 2, 3
 #: Offset (metres) used to start secondary rays off a surface.
@@ -59,27 +60,11 @@ class Hits:
     eta: np.ndarray
 
 
-def _vec(mi, a: np.ndarray):
-    a = np.ascontiguousarray(a, dtype=np.float32)
-    return mi.Vector3f(a[:, 0], a[:, 1], a[:, 2])
-
-
-def _np3(x) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64).T.reshape(-1, 3)
-
-
-def to_dr_points(mi, a: np.ndarray):
-    """(N, 3) numpy → ``mi.Point3f`` (float32)."""
-    a = np.ascontiguousarray(np.asarray(a, dtype=np.float32).T)
-    return mi.Point3f(a[0], a[1], a[2])
-
-
 def make_rays(mi, origins: np.ndarray, dirs: np.ndarray, maxt: np.ndarray | None = None):
     """A Mitsuba ``Ray3f`` batch from (N,3) origins and unit directions (and optional max distances)."""
-    o = np.ascontiguousarray(origins, dtype=np.float32)
-    ray = mi.Ray3f(mi.Point3f(o[:, 0], o[:, 1], o[:, 2]), _vec(mi, dirs))
+    ray = mi.Ray3f(to_dr_points(mi, origins), to_dr_points(mi, dirs, mi.Vector3f))
     if maxt is not None:
-        ray.maxt = mi.Float(np.ascontiguousarray(maxt, dtype=np.float32))
+        ray.maxt = dr_float(mi, maxt)
     return ray
 
 
@@ -111,59 +96,62 @@ def intersect(scene, origins: np.ndarray, dirs: np.ndarray, rng: np.random.Gener
     if n_rays == 0:
         z3, z1 = np.zeros((0, 3)), np.zeros(0)
         return Hits(np.zeros(0, np.int8), z1, z3, z3, z1, z3, z1, z3, z1, z1, z1)
-    import drjit as dr
-
-    ray = make_rays(mi, origins, dirs)
-    si = scene.ray_intersect(ray)
-    flags_dr = si.bsdf().flags()
-    dr.eval(si, flags_dr)
-    flags = np.asarray(flags_dr, dtype=np.int64)
-    valid = np.asarray(si.is_valid(), dtype=bool)
-    kind = np.full(n_rays, SPECULAR, np.int8)
-    kind[(flags & int(mi.BSDFFlags.DiffuseReflection)) != 0] = DIFFUSE
-    kind[(flags & int(mi.BSDFFlags.Transmission)) != 0] = DIELECTRIC
-    kind[~valid] = NONE
-    n = _np3(si.sh_frame.n)
+    k = kernels(mi, scene)
+    si, flags_dr = k.trace(to_dr_points(mi, origins), to_dr_points(mi, dirs, mi.Vector3f))
+    t = np.asarray(si.t, dtype=np.float64)
+    kind = _kind(mi, np.asarray(flags_dr, dtype=np.int64), t != np.inf)  # as si.is_valid()
+    n = to_numpy3(si.sh_frame.n)
     d = np.asarray(dirs, dtype=np.float64)
     cos_i = -np.einsum("ij,ij->i", n, d)
     n *= np.where(cos_i < 0, -1.0, 1.0)[:, None]
     rho = np.zeros(n_rays)
     diff_idx = np.nonzero(kind == DIFFUSE)[0] if albedo else np.zeros(0, np.int64)
     if len(diff_idx):  # evaluate BSDFs only where needed: gather those lanes first
-        si_d = dr.gather(mi.SurfaceInteraction3f, si, mi.UInt32(diff_idx))
-        rho[diff_idx] = np.asarray(si_d.bsdf().eval_diffuse_reflectance(si_d), dtype=np.float64).reshape(3, -1).mean(0)
-    spec = _sample_specular(mi, dr, si, np.nonzero((kind == DIELECTRIC) | (kind == SPECULAR))[0], kind, n,
-                            np.abs(cos_i), rng, importance)
-    t = np.where(valid, np.asarray(si.t, dtype=np.float64), np.inf)
-    return Hits(kind=kind, t=t, p=_np3(si.p), n=n, albedo=rho, **spec)
+        rho[diff_idx] = channels(k.albedo(gather_lanes(mi, si, diff_idx))).mean(0)
+    spec_idx = np.nonzero((kind == DIELECTRIC) | (kind == SPECULAR))[0]
+    spec = _sample_specular(mi, k, si, spec_idx, kind, n, np.abs(cos_i), rng, importance)
+    return Hits(kind=kind, t=np.where(kind != NONE, t, np.inf), p=to_numpy3(si.p), n=n, albedo=rho, **spec)
 
 
-def _sample_specular(mi, dr, si, idx, kind, n, abs_cos, rng, importance) -> dict:
+def _kind(mi, flags: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(N,) int8 surface class from the hit BSDFs' flags and the hit mask."""
+    kind = np.full(len(flags), SPECULAR, np.int8)
+    kind[(flags & int(mi.BSDFFlags.DiffuseReflection)) != 0] = DIFFUSE
+    kind[(flags & int(mi.BSDFFlags.Transmission)) != 0] = DIELECTRIC
+    kind[~valid] = NONE
+    return kind
+
+
+def surface_kind(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """(N,) int8 class of the surface each ray hits first (``Hits.kind`` of :func:`intersect`),
+    from a preliminary intersection only (no hit point, normal or BSDF evaluation)."""
+    mi = ensure_variant()
+    if len(origins) == 0:
+        return np.zeros(0, np.int8)
+    valid, flags = kernels(mi, scene).classify(to_dr_points(mi, origins), to_dr_points(mi, dirs, mi.Vector3f))
+    return _kind(mi, np.asarray(flags, dtype=np.int64), np.asarray(valid, dtype=bool))
+
+
+def _sample_specular(mi, k, si, idx, kind, n, abs_cos, rng, importance) -> dict:
     """Reflected/refracted directions, weights, Fresnel and eta for the lanes ``idx`` (rest zero)."""
     n_rays = len(kind)
     out = {"refl_dir": np.zeros((n_rays, 3)), "refl_w": np.zeros(n_rays), "refr_dir": np.zeros((n_rays, 3)),
            "refr_w": np.zeros(n_rays), "fresnel": np.zeros(n_rays), "eta": np.ones(n_rays)}
     if len(idx) == 0:
         return out
-    si_s = dr.gather(mi.SurfaceInteraction3f, si, mi.UInt32(idx))
-    bsdf = si_s.bsdf()
-    ctx = mi.BSDFContext(mi.TransportMode.Importance if importance else mi.TransportMode.Radiance)
     u2 = rng.random((len(idx), 2), dtype=np.float32) if rng is not None else np.full((len(idx), 2), 0.5, np.float32)
-    s2 = mi.Point2f(u2[:, 0], u2[:, 1])
-    bs_r, w_r = bsdf.sample(ctx, si_s, mi.Float(0.0), s2)
-    bs_t, w_t = bsdf.sample(ctx, si_s, mi.Float(0.999999), s2)
-    wo_r, wo_t = si_s.to_world(bs_r.wo), si_s.to_world(bs_t.wo)
-    dr.eval(wo_r, wo_t, w_r, w_t, bs_t.eta)
-    refl_dir, refr_dir = _np3(wo_r), _np3(wo_t)
+    s2 = mi.Point2f(dr_float(mi, u2[:, 0]), dr_float(mi, u2[:, 1]))
+    wo_r, wo_t, w_r, w_t, eta_t = k.sample(gather_lanes(mi, si, idx), s2, bool(importance))
+    refl_dir, refr_dir = to_numpy3(wo_r), to_numpy3(wo_t)
     glass = kind[idx] == DIELECTRIC
-    eta = np.asarray(bs_t.eta, dtype=np.float64)
+    eta = np.asarray(eta_t, dtype=np.float64)
     eta = np.where(eta > 0, eta, 1.0)
     refracted = glass & (np.einsum("ij,ij->i", refr_dir, n[idx]) < 0)  # the transmission sample crossed
     fres = np.where(refracted, fresnel_dielectric(abs_cos[idx], eta), 1.0)
     out["refl_dir"][idx] = refl_dir
-    out["refl_w"][idx] = _finite(np.asarray(w_r, dtype=np.float64).reshape(3, -1).mean(axis=0))
+    out["refl_w"][idx] = _finite(channels(w_r).mean(axis=0))
     out["refr_dir"][idx] = refr_dir
-    out["refr_w"][idx] = np.where(refracted, _finite(np.asarray(w_t, dtype=np.float64).reshape(3, -1).mean(axis=0)), 0.0)
+    out["refr_w"][idx] = np.where(refracted, _finite(channels(w_t).mean(axis=0)), 0.0)
     out["fresnel"][idx] = np.where(glass, fres, 0.0)
     out["eta"][idx] = np.where(refracted, eta, 1.0)
     return out
