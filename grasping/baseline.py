@@ -30,7 +30,7 @@ from grasping.grasp_group import GraspGroup
 from grasping.pointcloud import voxel_downsample
 from grasping.robot_model import GRASP_HEIGHT_M
 from grasping.views import approach_rotations
-from transcg.geometry import check_shape
+from transcg.geometry import check_shape, frame_coordinates
 
 
 
@@ -112,8 +112,7 @@ class AntipodalPlanner:
         R = approach_rotations(np.repeat(approach, a, axis=0), angle).reshape(m, a, 3, 3)
         valid = nbr < len(cloud)
         idx = np.where(valid, nbr, 0)
-        local = np.einsum("mkj,maji->maki", cloud[idx] - cloud[pick][:, None], R)  # (M,A,K,3)
-        x, y, z = local[..., 0], local[..., 1], local[..., 2]
+        x, y, z = frame_coordinates((cloud[idx] - cloud[pick][:, None])[:, None], R)  # (M, A, K) each
         window = cfg.max_width_m / 2 + cfg.finger_gap_m  # see past the widest grasp for the gap
         inside = (np.abs(z) < 0.01) & (x > -0.01) & (x < cfg.depth_m) & (np.abs(y) < window) & valid[:, None]
         lo, hi = contact_run(np.where(inside, y, np.inf), cfg.finger_gap_m)  # (M, A) indices into K

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from transcg.geometry import check_shape
+from transcg.geometry import check_shape, frame_coordinates
 
 
 @dataclass(frozen=True)
@@ -55,11 +55,10 @@ def body_hits(points_world: np.ndarray, T_world_tcp: np.ndarray, boxes=TWO_F85_B
     check_shape(pts, (None, 3), "points_world")
     T = np.asarray(T_world_tcp, dtype=np.float64).reshape(-1, 4, 4)
     R, t = T[:, :3, :3], T[:, :3, 3]
-    local = np.einsum("npj,nji->npi", pts[None] - t[:, None], R)  # (N, P, 3): (p - t) R
+    x, y, z = frame_coordinates(pts[None] - t[:, None], R)  # (N, P) each: (p - t) R
     counts = np.zeros(len(T), dtype=np.int64)
     below = np.zeros(len(T), dtype=bool)
     for box in boxes:
-        x, y, z = local[..., 0], local[..., 1], local[..., 2]
         inside = (x > box.x_range[0]) & (x < box.x_range[1]) & (np.abs(y) < box.y_half) & (np.abs(z) < box.z_half)
         counts += inside.sum(axis=1)
         corner_z = np.einsum("ij,nj->ni", _corners(box), R[:, 2, :]) + t[:, 2:3]

@@ -137,7 +137,7 @@ def ik_solutions(T_base_flange: np.ndarray, model: str = "ur5e") -> np.ndarray:
     r = np.hypot(p05[0], p05[1])
     if r < abs(d4) + 1e-9:
         return np.zeros((0, 6))
-    out = []
+    out, T60 = [], invert_pose(T)  # T60 once for the four (th1, th5) branches
     for s1 in (1.0, -1.0):
         th1 = np.arctan2(p05[1], p05[0]) + s1 * np.arccos(d4 / r) + np.pi / 2
         c5 = (T[0, 3] * np.sin(th1) - T[1, 3] * np.cos(th1) - d4) / d6
@@ -145,15 +145,14 @@ def ik_solutions(T_base_flange: np.ndarray, model: str = "ur5e") -> np.ndarray:
             continue
         for s5 in (1.0, -1.0):
             th5 = s5 * np.arccos(np.clip(c5, -1.0, 1.0))
-            out.extend(_solve_rest(T, th1, th5, a2, a3, d1, d4, d5, d6))
+            out.extend(_solve_rest(T, T60, th1, th5, a2, a3, d1, d4, d5, d6))
     if not out:
         return np.zeros((0, 6))
     return _wrap(np.array(out))
 
 
-def _solve_rest(T, th1, th5, a2, a3, d1, d4, d5, d6):
+def _solve_rest(T, T60, th1, th5, a2, a3, d1, d4, d5, d6):
     s5 = np.sin(th5)
-    T60 = invert_pose(T)
     if abs(s5) < 1e-9:
         th6 = 0.0  # wrist singularity: theta6 is free; the caller's nearest choice fixes it
     else:

@@ -174,6 +174,29 @@ def vector_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
 
 
+def frame_coordinates(d: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Coordinates of vectors in rotated frames: the three columns of ``d @ R``, one array each.
+
+    Args:
+        d: (..., K, 3) vectors (e.g. points minus a frame origin), in the parent frame.
+        R: (..., 3, 3) rotations whose columns are the frames' axes; the leading axes of ``d`` and
+            ``R`` broadcast.
+    Returns:
+        ``(x, y, z)``, each (..., K) and contiguous: ``x = d0·R[0, 0] + d1·R[1, 0] + d2·R[2, 0]``
+        and so on, summed in that order (the values ``np.einsum("...kj,...ji->...ki", d, R)``
+        gives, bit for bit), without the (..., K, 3) product or its strided column views.
+    """
+    d, R = np.asarray(d, dtype=np.float64), np.asarray(R, dtype=np.float64)
+    dj = [np.ascontiguousarray(d[..., j]) for j in range(3)]
+    out = []
+    for i in range(3):
+        c = dj[0] * R[..., 0, i, None]
+        c += dj[1] * R[..., 1, i, None]
+        c += dj[2] * R[..., 2, i, None]
+        out.append(c)
+    return out[0], out[1], out[2]
+
+
 def rotation_angles(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
     """Geodesic angles (rad, in [0, π]) of the relative rotations R_aᵀ·R_b, broadcast over leading
     axes of (..., 3, 3) arrays.

@@ -104,13 +104,18 @@ class CartesianTrajectory:
 
     def sample(self, t: float) -> np.ndarray:
         """4x4 pose at time ``t`` seconds."""
+        return self.sample_many(np.array([t], dtype=np.float64))[0]
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        """(k, 4, 4) poses at the times ``times`` (k,) seconds: one slerp for all of them, the same
+        values as :meth:`sample` at each time (scipy's rotations are computed element by element)."""
         from scipy.spatial.transform import Rotation, Slerp
 
-        s = self.profile.s(t)
+        s = np.array([self.profile.s(float(t)) for t in np.asarray(times, dtype=np.float64).reshape(-1)])
         slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([self.T0[:3, :3], self.T1[:3, :3]])))
-        T = np.eye(4)
-        T[:3, :3] = slerp([s]).as_matrix()[0]
-        T[:3, 3] = (1 - s) * self.T0[:3, 3] + s * self.T1[:3, 3]
+        T = np.broadcast_to(np.eye(4), (len(s), 4, 4)).copy()
+        T[:, :3, :3] = slerp(s).as_matrix()
+        T[:, :3, 3] = (1 - s)[:, None] * self.T0[:3, 3] + s[:, None] * self.T1[:3, 3]
         return T
 
 
@@ -145,8 +150,9 @@ def cartesian_to_joints(traj: CartesianTrajectory, q_start: np.ndarray, T_flange
     if not goal.reachable:
         return times[:1], np.array(qs), f"goal unreachable: {goal.reason}"
     dt = max(times[1] - times[0], 1e-12)  # a zero-length move has one zero-length step
-    for t in times[1:]:
-        sol = solve_ik(traj.sample(t) @ T_tcp_flange, qs[-1])
+    poses = traj.sample_many(times[1:])  # (n, 4, 4) T_base_tcp, all waypoints in one slerp
+    for t, T_base_tcp in zip(times[1:], poses):
+        sol = solve_ik(T_base_tcp @ T_tcp_flange, qs[-1])
         if not sol.reachable:
             return times[: len(qs)], np.array(qs), f"unreachable at t={t:.3f}s: {sol.reason}"
         step = np.max(np.abs(sol.q - qs[-1])) / dt

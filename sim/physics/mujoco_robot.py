@@ -259,9 +259,12 @@ class MujocoRobotWorld:
 
     # ----------------------------------------------------------------------------- contacts
     def _contact_pairs(self):
-        bodies = self.model.geom_bodyid
-        for c in self.data.contact[: self.data.ncon]:
-            yield int(bodies[c.geom1]), int(bodies[c.geom2]), float(c.dist)
+        if self.data.ncon == 0:
+            return
+        con, bodies = self.data.contact, self.model.geom_bodyid
+        geoms, dist = con.geom, con.dist
+        for (g1, g2), d in zip(geoms, dist):
+            yield int(bodies[g1]), int(bodies[g2]), float(d)
 
     def robot_contact_forces(self) -> list[tuple[str, str, float]]:
         """(robot link, other body, normal force N) for every robot contact with the table or
@@ -269,13 +272,15 @@ class MujocoRobotWorld:
         import mujoco
 
         out, f6 = [], np.zeros(6)
-        bodies = self.model.geom_bodyid
-        for i, c in enumerate(self.data.contact[: self.data.ncon]):
-            b1, b2 = int(bodies[c.geom1]), int(bodies[c.geom2])
-            if self._robot_body[b1] == self._robot_body[b2]:
-                continue
-            mujoco.mj_contactForce(self.model, self.data, i, f6)
-            robot, other = (b1, b2) if self._robot_body[b1] else (b2, b1)
+        if self.data.ncon == 0:
+            return out
+        geoms = self.data.contact.geom  # (ncon, 2), read at once: no per-contact struct wrappers
+        b1s, b2s = self.model.geom_bodyid[geoms[:, 0]], self.model.geom_bodyid[geoms[:, 1]]
+        r1 = self._robot_body[b1s]
+        for i in np.flatnonzero(r1 != self._robot_body[b2s]):  # robot <-> table or object, in contact order
+            b1, b2 = int(b1s[i]), int(b2s[i])
+            mujoco.mj_contactForce(self.model, self.data, int(i), f6)
+            robot, other = (b1, b2) if r1[i] else (b2, b1)
             out.append((self._body_name[robot], self._body_name[other], abs(float(f6[0]))))
         return out
 
