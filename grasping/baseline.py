@@ -144,8 +144,13 @@ def contact_run(y: np.ndarray, gap_m: float) -> tuple[np.ndarray, np.ndarray]:
         (lo, hi) index arrays (...,) into K of the run's lowest and highest point: the contacts
         of fingers closing from the gaps on either side.
     """
+    k = y.shape[-1]
     order = np.argsort(y, axis=-1)
-    s = np.take_along_axis(y, order, axis=-1)
+    # the ignored points sort last: only the first ``f`` sorted columns (the most finite points of
+    # any row) can hold an end, so the gaps are taken over those; ``f`` >= 1 keeps position 0
+    f = max(int(np.isfinite(y).sum(axis=-1).max(initial=0)), 1)
+    head = order[..., :f]
+    s = np.take_along_axis(y, head, axis=-1)
     finite = np.isfinite(s)
     pad = np.full(s.shape[:-1] + (1,), np.inf)
     with np.errstate(invalid="ignore"):  # inf - inf between ignored points: nan, never an end
@@ -153,9 +158,7 @@ def contact_run(y: np.ndarray, gap_m: float) -> tuple[np.ndarray, np.ndarray]:
         gap_before = s - np.concatenate([-pad, s[..., :-1]], axis=-1)
     hi_end = finite & (s >= 0) & (gap_after >= gap_m)
     lo_end = finite & (s <= 0) & (gap_before >= gap_m)
-    hi_pos = np.where(hi_end, np.arange(s.shape[-1]), s.shape[-1]).min(axis=-1)
-    lo_pos = np.where(lo_end, np.arange(s.shape[-1]), -1).max(axis=-1)
-    hi_pos = np.minimum(hi_pos, s.shape[-1] - 1)
-    lo_pos = np.maximum(lo_pos, 0)
+    hi_pos = np.where(hi_end, np.arange(f), k).min(axis=-1)  # k: no end, the last sorted point
+    lo_pos = np.maximum(np.where(lo_end, np.arange(f), -1).max(axis=-1), 0)
     take = lambda i: np.take_along_axis(order, i[..., None], axis=-1)[..., 0]
-    return take(lo_pos), take(hi_pos)
+    return take(lo_pos), take(np.minimum(hi_pos, k - 1))

@@ -97,10 +97,15 @@ def _dh_params(model: str) -> tuple[np.ndarray, np.ndarray]:
 
 def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
-    return np.array([[ct, -st * ca, st * sa, a * ct],
-                     [st, ct * ca, -ct * sa, a * st],
-                     [0.0, sa, ca, d],
-                     [0.0, 0.0, 0.0, 1.0]])
+    return np.array((ct, -st * ca, st * sa, a * ct,
+                     st, ct * ca, -ct * sa, a * st,
+                     0.0, sa, ca, d,
+                     0.0, 0.0, 0.0, 1.0)).reshape(4, 4)  # a flat tuple: faster than nested lists
+
+
+def _clip1(v: float) -> float:
+    """``v`` clipped to [-1, 1]; ``np.clip``'s value for a scalar, without its call overhead."""
+    return min(max(v, -1.0), 1.0)
 
 
 def forward_kinematics(q: np.ndarray, model: str = "ur5e") -> np.ndarray:
@@ -144,7 +149,7 @@ def ik_solutions(T_base_flange: np.ndarray, model: str = "ur5e") -> np.ndarray:
         if abs(c5) > 1.0 + 1e-9:
             continue
         for s5 in (1.0, -1.0):
-            th5 = s5 * np.arccos(np.clip(c5, -1.0, 1.0))
+            th5 = s5 * np.arccos(_clip1(c5))
             out.extend(_solve_rest(T, T60, th1, th5, a2, a3, d1, d4, d5, d6))
     if not out:
         return np.zeros((0, 6))
@@ -169,8 +174,8 @@ def _solve_rest(T, T60, th1, th5, a2, a3, d1, d4, d5, d6):
         return []
     sols = []
     for s3 in (1.0, -1.0):
-        th3 = s3 * np.arccos(np.clip(c3, -1.0, 1.0))
-        th2 = -np.arctan2(p13[1], -p13[0]) + np.arcsin(np.clip(a3 * np.sin(th3) / n13, -1, 1))
+        th3 = s3 * np.arccos(_clip1(c3))
+        th2 = -np.arctan2(p13[1], -p13[0]) + np.arcsin(_clip1(a3 * np.sin(th3) / n13))
         T12 = _dh(th2, 0.0, a2, 0.0)
         T23 = _dh(th3, 0.0, a3, 0.0)
         T34 = invert_pose(T12 @ T23) @ T14

@@ -95,7 +95,7 @@ class SimArm:
         _check_caps("accel_rps2", accel_rps2, MAX_JOINT_ACCEL_RPS2)
         traj = plan_joint(self._world.arm_q(), np.asarray(q, dtype=np.float64), speed_rps,
                           accel_rps2)
-        return self._run(traj.sample, traj.duration, traj.q1)
+        return self._run(lambda ts: np.array([traj.sample(t) for t in ts]), traj.duration, traj.q1)
 
     def move_linear(self, T_base_tcp, speed_mps: float = 0.25, accel_mps2: float = 0.5) -> MotionResult:
         """Straight TCP move to ``T_base_tcp``; not executed (reported) if a waypoint is
@@ -107,7 +107,7 @@ class SimArm:
                                                 dt_s=0.02, max_joint_speed_rps=MAX_JOINT_SPEED_RPS)
         if reason:
             return MotionResult(False, None, f"not executed: {reason}")
-        return self._run(lambda t: interpolate_waypoints(times, qs, t), traj.duration, qs[-1])
+        return self._run(lambda ts: interpolate_waypoints(times, qs, ts), traj.duration, qs[-1])
 
     def stop(self) -> None:
         self._world.set_arm_target(self._world.arm_q())
@@ -124,15 +124,17 @@ class SimArm:
             raise ValueError(f"duration_s must be >= 0, got {duration_s}")
         self._world.step(int(round(duration_s / self._world.dt)))
 
-    def _run(self, sample, duration_s: float, q_goal: np.ndarray) -> MotionResult:
+    def _run(self, targets, duration_s: float, q_goal: np.ndarray) -> MotionResult:
+        """Servo along ``targets(times (n,) s) -> joint targets (n, 6)``, one per physics step."""
         w = self._world
         every = w.config.collision_check_every
         monitor = ContactMonitor(w, self.protective_stop, self.target, self._state.closed)
         n_move = int(np.ceil(duration_s / w.dt))
         n_total = n_move + int(np.ceil(self._settle_s / w.dt))
+        q_target = targets(np.minimum(np.arange(1, n_total + 1) * w.dt, duration_s))  # all at once
         first = None
         for i in range(n_total):
-            w.set_arm_target(sample(min((i + 1) * w.dt, duration_s)))
+            w.set_arm_target(q_target[i])
             w.step()
             if self.observer is not None:
                 self.observer(w.time_s, w.arm_q())

@@ -100,3 +100,53 @@ def test_mujoco_contact_forces_equal_the_per_contact_loop():
     bodies = world.model.geom_bodyid
     assert pairs == [(int(bodies[c.geom1]), int(bodies[c.geom2]), float(c.dist))
                      for c in world.data.contact[: world.data.ncon]]
+
+
+def _contact_run_full_width(y, gap_m):
+    """contact_run over all K sorted columns (the code the head-only version replaced)."""
+    order = np.argsort(y, axis=-1)
+    s = np.take_along_axis(y, order, axis=-1)
+    finite = np.isfinite(s)
+    pad = np.full(s.shape[:-1] + (1,), np.inf)
+    with np.errstate(invalid="ignore"):
+        gap_after = np.concatenate([s[..., 1:], pad], axis=-1) - s
+        gap_before = s - np.concatenate([-pad, s[..., :-1]], axis=-1)
+    hi_end = finite & (s >= 0) & (gap_after >= gap_m)
+    lo_end = finite & (s <= 0) & (gap_before >= gap_m)
+    hi_pos = np.minimum(np.where(hi_end, np.arange(s.shape[-1]), s.shape[-1]).min(axis=-1), s.shape[-1] - 1)
+    lo_pos = np.maximum(np.where(lo_end, np.arange(s.shape[-1]), -1).max(axis=-1), 0)
+    take = lambda i: np.take_along_axis(order, i[..., None], axis=-1)[..., 0]  # noqa: E731
+    return take(lo_pos), take(hi_pos)
+
+
+def test_contact_run_equals_the_full_width_run():
+    from grasping.baseline import contact_run
+
+    rng = np.random.default_rng(4)
+    y = rng.uniform(-0.06, 0.06, (40, 6, 64))
+    y[rng.random(y.shape) < 0.8] = np.inf  # most neighbours outside the closing region
+    y[..., 0] = 0.0  # the sampled point itself
+    y[3] = np.inf  # rows with no point at all,
+    y[5, :, 0], y[5, :, 1:] = -0.01, np.inf  # with no point at y >= 0 (no high end: an ignored point),
+    y[6, :, :40] = rng.uniform(-0.01, 0.01, (6, 40))  # and with 40 of 64 inside (fewer columns)
+    lo, hi = contact_run(y, 0.012)
+    lo_ref, hi_ref = _contact_run_full_width(y, 0.012)
+    np.testing.assert_array_equal(lo, lo_ref)
+    np.testing.assert_array_equal(hi, hi_ref)
+    assert np.all(y[0][np.arange(6), lo[0]] <= 0) and np.all(y[0][np.arange(6), hi[0]] >= 0)
+
+
+def test_waypoints_interpolated_at_all_times_equal_one_time_each():
+    from sim.physics.motion import interpolate_waypoints
+
+    rng = np.random.default_rng(5)
+    times = np.linspace(0.0, 1.3, 66)
+    qs = np.cumsum(rng.normal(size=(66, 6)) * 0.01, axis=0)
+    ts = np.minimum(np.arange(1, 2000) * 0.002, 1.3)  # the arm's per-step times, then the hold
+    many = interpolate_waypoints(times, qs, ts)
+    assert many.shape == (len(ts), 6)
+    for t, q in zip(ts[::7], many[::7]):
+        ref = np.array([np.interp(float(t), times, qs[:, j]) for j in range(6)])
+        np.testing.assert_array_equal(q, ref)
+        np.testing.assert_array_equal(interpolate_waypoints(times, qs, float(t)), ref)
+    np.testing.assert_array_equal(many[-1], qs[-1])

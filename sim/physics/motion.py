@@ -163,6 +163,8 @@ def cartesian_to_joints(traj: CartesianTrajectory, q_start: np.ndarray, T_flange
     return times, np.array(qs), ""
 
 
-def interpolate_waypoints(times: np.ndarray, qs: np.ndarray, t: float) -> np.ndarray:
-    """Joint angles (6,) at ``t`` by linear interpolation of waypoints ``qs`` (k, 6)."""
-    return np.array([np.interp(t, times, qs[:, j]) for j in range(qs.shape[1])])
+def interpolate_waypoints(times: np.ndarray, qs: np.ndarray, t) -> np.ndarray:
+    """Joint angles by linear interpolation of waypoints ``qs`` (k, 6) at ``times`` (k,) seconds:
+    (6,) at a scalar ``t``, (n, 6) at an array ``t`` (n,) (one ``np.interp`` per joint for all
+    times: the same values as one call per time)."""
+    return np.stack([np.interp(t, times, qs[:, j]) for j in range(qs.shape[1])], axis=-1)
