@@ -69,16 +69,19 @@ def sample_counts(raw_m: np.ndarray, gt_m: np.ndarray, mask: np.ndarray, clear: 
     opaque = ~mask & (gt_m >= near_m) & (gt_m <= far_m)
     valid = opaque & (raw_m > 0)
     glass = clear & (gt_m > 0)
-    tolerance = np.maximum(0.01, 0.01 * gt_m)
-    wrong = (raw_m == 0) | (np.abs(raw_m - gt_m) > tolerance)
-    seen_through_is_right = np.zeros_like(glass)
-    for t in through_m:
-        seen_through_is_right |= (t > 0) & (np.abs(t - gt_m) <= tolerance)
-    judged = glass & ~seen_through_is_right
+    wrong = ~_correct(raw_m, gt_m)
+    judged = glass & ~np.logical_or.reduce([_correct(t, gt_m) for t in through_m], initial=False)
     return {"opaque": int(opaque.sum()), "opaque_missing": int((opaque & (raw_m == 0)).sum()),
             "rel_err": (np.abs(raw_m[valid] - gt_m[valid]) / gt_m[valid]).astype(np.float32),
             "clear": int(judged.sum()), "clear_failed": int((judged & wrong).sum()),
             "clear_all": int(glass.sum()), "clear_failed_all": int((glass & wrong).sum())}
+
+
+def _correct(depth_m: np.ndarray, gt_m: np.ndarray) -> np.ndarray:
+    """H×W bool: ``depth_m`` is present and within max(1 cm, 1 %) of ``gt_m`` (the failure labels' CORRECT)."""
+    from sim.sensors import FailureCode, failure_labels
+
+    return failure_labels(depth_m, gt_m) == FailureCode.CORRECT
 
 
 def dataset_rates(root, near_m: float = 0.4, far_m: float = 1.2) -> dict:
