@@ -52,7 +52,7 @@ from transcg.benchmark import (count_flops, interleaved_timings_ms, loading_rate
                                train_step_rates)
 from transcg.cpu import cpu_features, omp_wait_policy, resolve_conv_path, resolve_precision
 from transcg.evaluate import model_size_mb, peak_rss_mb
-from transcg.fast_inference import build_inference_model
+from transcg.fast_inference import auto_calibrates, build_inference_model
 from transcg.int8 import calibrate, find_calibration, synthetic_frames
 from transcg.model import DFNet, count_parameters
 from transcg.weights_io import load_dfnet
@@ -164,20 +164,13 @@ def main(argv=None) -> None:
         "achieved_ratio": round(rows[best]["gflops_s"] / rows[best]["roofline"], 3),
         "params": count_parameters(model), "size_mb": round(model_size_mb(model), 3),
         "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, **cpu_features().to_dict(),
-        "dfnet_path": AUTO_CONFIG[auto_path(int8_source == "weights")],
+        # weights without a calibration are calibrated on first use where that is the fast path
+        # (unless the check fails, which --auto measures)
+        "dfnet_path": AUTO_CONFIG[resolve_conv_path("auto",
+                                                    int8_calibrated=int8_source == "weights" or auto_calibrates())],
         "int8_scales_from": int8_source, "metric_frames": str(args.data_root or "synthetic"),
         "omp_wait_policy": omp_wait_policy(), "load_avg_1min": round(os.getloadavg()[0], 2),
     }))
-
-
-def auto_path(calibrated: bool) -> str:
-    """What ``precision="auto"`` runs here (``transcg.fast_inference.resolve_dfnet_path``'s rule,
-    without calibrating): weights without a calibration, on a CPU without native bf16, are
-    calibrated on first use, so they get int8 too (unless that check fails, which ``--auto`` measures)."""
-    if calibrated or resolve_conv_path("auto", int8_calibrated=True) != "int8":
-        return resolve_conv_path("auto", int8_calibrated=calibrated)
-    without = resolve_conv_path("auto", int8_calibrated=False)
-    return "int8" if without in ("winograd", "fp32") else without
 
 
 def auto_weights(folder: Path, seed: int) -> dict:

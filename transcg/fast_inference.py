@@ -182,6 +182,14 @@ class VariantInference(nn.Module):
         return self.net(rgb, depth.float(), intrinsics, plane)
 
 
+def auto_calibrates(device: str | torch.device = "cpu", compile: bool = False) -> bool:
+    """Whether ``precision="auto"`` calibrates int8 for weights that carry no calibration here
+    (:func:`resolve_dfnet_path`): where int8 runs and the path without it would be fp32 or winograd
+    (no native bf16), int8 is the fast path."""
+    return (resolve_conv_path("auto", device, compile) == "int8"
+            and resolve_conv_path("auto", device, compile, int8_calibrated=False) in ("winograd", "fp32"))
+
+
 def resolve_dfnet_path(model: DFNet, precision: str = "auto", device: str | torch.device = "cpu",
                        compile: bool = False, int8_calibration: Int8Calibration | None = None, weights_path=None,
                        int8_frames=None) -> tuple[str, Int8Calibration | None]:
@@ -206,7 +214,7 @@ def resolve_dfnet_path(model: DFNet, precision: str = "auto", device: str | torc
         return path, int8_calibration
     calibration = int8_calibration or find_calibration(model, weights_path)
     without = resolve_conv_path("auto", device, compile, int8_calibrated=False)
-    if calibration is None and without in ("winograd", "fp32"):  # no native bf16: int8 is the fast path
+    if calibration is None and auto_calibrates(device, compile):
         try:
             calibration = auto_calibrate(model, weights_path, int8_frames)
         except OSError as err:  # an install without the held-out sample: the fp32 path, not a crash
