@@ -37,15 +37,9 @@ def _floats(text: str) -> tuple:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
-def _depth_specs(text: str) -> tuple:
-    """Depth specs, a plug-in's ``,key=value`` arguments kept with it (``grasping.depth_sources.split_depth_list``)."""
-    from grasping.depth_sources import split_depth_list
-
-    return split_depth_list(text)
-
-
 def build_parser() -> argparse.ArgumentParser:
     from envs.completion_sweep import SweepConfig
+    from grasping.depth_sources import split_depth_list  # a plug-in's ,key=value arguments stay with it
 
     d = SweepConfig()
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -55,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-corr-px", type=float, default=d.noise_corr_px, help="noise correlation length, pixels")
     p.add_argument("--phantom", type=_floats, default=d.phantom_fraction, help="phantom fractions of the off-glass "
                    "pixels (default %(default)s)")
-    p.add_argument("--references", type=_depth_specs, default=d.references, help="depth sources placed on the axes "
+    p.add_argument("--references", type=split_depth_list, default=d.references, help="depth sources placed on the axes "
                    "(default raw,inpaint,dfnet; '' for none)")
     p.add_argument("--min-attempts", type=int, default=d.min_attempts, help="attempts per point at least (default 30)")
     p.add_argument("--min-experiments", type=int, default=d.min_experiments, help="experiments per point at least")
