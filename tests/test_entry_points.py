@@ -51,6 +51,8 @@ ROWS = {
     "scripts/export_objects.py": (lambda t: ["--out", f"{t}/a_file/objects"], "a_file"),
     "scripts/generate_dataset.py": (lambda t: ["--out", f"{t}/ds", "--workers", "0"], "workers must be"),
     "scripts/grasp_trials.py": (lambda t: ["--objects-dir", f"{t}/no_meshes", "--no-progress"], "no_meshes"),
+    "scripts/recalibrate_bn.py": (lambda t: ["--weights", f"{t}/none.safetensors", "--out", f"{t}/w.safetensors"],
+                                  "none.safetensors"),
     "scripts/record_cpu_reference.py": (lambda t: ["--check", "--reference", f"{t}/none.npz"], "none.npz"),
     "scripts/sensor_report.py": (lambda t: ["--out", f"{t}/r", "--distances", "-1"], "distances"),
     "scripts/ship_dfnet.py": (lambda t: ["--run", str(t), "--eval", f"{t}/eval.json", "--out", f"{t}/w.safetensors"],

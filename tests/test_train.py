@@ -361,3 +361,54 @@ def test_samples_carry_the_table_plane_of_the_whole_image_and_crops_follow_the_m
     assert "plane" not in TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE)[0]
     with pytest.raises(ValueError, match="mask_crop_prob"):
         TransCGDataset(tiny_root, "train", cameras=(1,), image_size=SIZE, mask_crop_prob=1.5)
+
+
+def _running_stats(model) -> dict:
+    return {k: v for k, v in model.state_dict().items() if "running_" in k}
+
+
+def test_saved_weights_carry_batchnorm_statistics_of_full_frames(tiny_root, tmp_path):
+    """Trained on crops, the saved weights' BatchNorm statistics are the calibration frames': computing
+    them again on those frames changes nothing, and they are not the crop batches' running averages."""
+    from transcg.train import calibration_set, recalibrate
+
+    config = _config(tiny_root, tmp_path / "precise", epochs=1, crop_size=(32, 32), bn_recalibration_frames=3)
+    assert train(config)["bn_frames"] == 3
+    saved = load_dfnet(tmp_path / "precise" / "last.safetensors")
+    again = load_dfnet(tmp_path / "precise" / "last.safetensors")
+    assert recalibrate(again, calibration_set(config), torch.device("cpu"), 2) == 3
+    for name, value in _running_stats(saved).items():
+        torch.testing.assert_close(_running_stats(again)[name], value, atol=1e-4, rtol=1e-3)  # NHWC vs NCHW sums
+    train(dataclasses.replace(config, out_dir=str(tmp_path / "crops"), bn_recalibration_frames=0))
+    crops = _running_stats(load_dfnet(tmp_path / "crops" / "last.safetensors"))
+    mean = next(k for k in crops if k.endswith("running_mean"))
+    assert (crops[mean] - _running_stats(saved)[mean]).abs().max() > 1e-2
+    with pytest.raises(ValueError, match="bn_recalibration_frames"):
+        _config(tiny_root, tmp_path / "x", bn_recalibration_frames=-1)
+
+
+@pytest.mark.parametrize("frames, best_epoch", [(2, 1), (0, 0)])
+def test_a_best_scored_before_recalibration_is_not_kept_on_resume(tiny_root, tmp_path, frames, best_epoch):
+    """A checkpoint from before the rule (no ``best_rule``, running statistics) resumed with recalibration
+    rescores the best from the next evaluation; resumed under its own rule it keeps its best."""
+    out = tmp_path / "run"
+    train(_config(tiny_root, out, epochs=1, bn_recalibration_frames=0))
+    state_path = latest_checkpoint(out) / "state.pt"
+    state = torch.load(state_path, weights_only=False)
+    state["extra"] = {**state["extra"], "best_rmse": 0.0}  # unbeatable: only a reset replaces it
+    del state["extra"]["best_rule"]
+    torch.save(state, state_path)
+    train(_config(tiny_root, out, epochs=2, bn_recalibration_frames=frames))
+    assert json.loads((out / "best.json").read_text())["metadata"]["epoch"] == best_epoch
+
+
+def test_recalibrate_script_changes_only_the_batchnorm_statistics(tiny_root, tmp_path, capsys):
+    train(_config(tiny_root, tmp_path / "run", epochs=1, crop_size=(32, 32), bn_recalibration_frames=0))
+    source, out = tmp_path / "run" / "last.safetensors", tmp_path / "precise.safetensors"
+    load_script("recalibrate_bn").main(["--weights", str(source), "--out", str(out), "--frames", "3"])
+    assert "3 frames" in capsys.readouterr().out
+    before, after = load_dfnet(source).state_dict(), load_dfnet(out).state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.endswith(("running_mean", "running_var", "num_batches_tracked")) for k in changed)
+    meta = json.loads(out.with_suffix(".json").read_text())["metadata"]
+    assert meta["bn_recalibration"]["frames"] == 3 and meta["epoch"] == 0  # the source's metadata kept

@@ -17,6 +17,9 @@ which ``scripts/train_dfnet.py`` sets) avoids OpenMP threads spinning while they
 descheduled peer: measured here 9.6 s per 16-crop step at 1 thread against 82 s at 2 spinning
 threads, with a dataset generation and grasp trials running beside it.
 Checkpoints are chosen on ``eval_split="val"``: ``val_fraction`` of the training scenes, held out.
+Before every evaluation (and after the last epoch) BatchNorm's running statistics are recomputed on
+``bn_recalibration_frames`` full-size training frames (:mod:`transcg.batchnorm`): trained on crops,
+the running averages describe crops, and the saved weights would carry them.
 
 Outputs in ``out_dir``: ``log.csv`` (one row per epoch, :mod:`transcg.train_log`), ``tb/``
 (TensorBoard), ``checkpoints/`` (resumable, see :mod:`transcg.checkpoint`), ``last.safetensors``
@@ -36,6 +39,7 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
+from transcg.batchnorm import recalibrate_batchnorm
 from transcg.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from transcg.cpu import resolve_precision
 from transcg.training_data import DatasetUnion, TransCGDataset
@@ -63,30 +67,63 @@ def _device(config: TrainConfig, local_rank: int) -> torch.device:
     return torch.device(name)
 
 
-def _datasets(config: TrainConfig):
-    """(train, evaluation) datasets over ``data_root`` and ``extra_data_roots``; evaluation is None
-    without an evaluation split."""
-    common = dict(cameras=config.cameras, scene_types=config.scene_types, image_size=config.image_size,
-                  depth_min=config.depth_min, depth_max=config.depth_max, seed=config.seed,
-                  val_fraction=config.val_fraction, loss_region=config.loss_region,
-                  with_plane=config.needs_plane())
+def _common(config: TrainConfig) -> dict:
+    """The dataset arguments every split of a run shares."""
+    return dict(cameras=config.cameras, scene_types=config.scene_types, image_size=config.image_size,
+                depth_min=config.depth_min, depth_max=config.depth_max, seed=config.seed,
+                val_fraction=config.val_fraction, loss_region=config.loss_region,
+                with_plane=config.needs_plane())
+
+
+def _roots_and_caches(config: TrainConfig) -> list[tuple[str, str | None]]:
+    """(dataset root, its decoded cache folder) for ``data_root`` and each of ``extra_data_roots``."""
     roots = (config.data_root, *config.extra_data_roots)
     caches = [config.cache_dir] + [None if config.cache_dir is None else str(Path(config.cache_dir) / Path(r).name)
                                    for r in config.extra_data_roots]
+    return list(zip(roots, caches))
+
+
+def _datasets(config: TrainConfig):
+    """(train, evaluation) datasets over ``data_root`` and ``extra_data_roots``; evaluation is None
+    without an evaluation split."""
+    common, parts = _common(config), _roots_and_caches(config)
     train = DatasetUnion([TransCGDataset(root, split="train", augment=None if config.augment else False,
                                          crop_size=config.crop_size, cache_dir=cache,
                                          mask_crop_prob=config.mask_crop_prob, **common)
-                          for root, cache in zip(roots, caches)])
+                          for root, cache in parts])
     if len(train) == 0:
-        raise ValueError(f"{', '.join(roots)}: the train split has no samples")
+        raise ValueError(f"{', '.join(r for r, _ in parts)}: the train split has no samples")
     evaluation = None
     if config.eval_split and config.eval_every:
         # the test split is data_root's alone, so that a run's test figures stay the benchmark dataset's
-        eval_roots = roots if config.eval_split == "val" else roots[:1]
+        eval_parts = parts if config.eval_split == "val" else parts[:1]
         evaluation = DatasetUnion([TransCGDataset(root, split=config.eval_split, augment=False, cache_dir=cache,
-                                                  **common) for root, cache in zip(eval_roots, caches)])
+                                                  **common) for root, cache in eval_parts])
         evaluation = evaluation if len(evaluation) else None
     return train, evaluation
+
+
+def calibration_set(config: TrainConfig):
+    """The full-size, unaugmented training frames BatchNorm is recalibrated on
+    (``bn_recalibration_frames`` of them, evenly spaced over every part), or None when that is 0."""
+    if not config.bn_recalibration_frames:
+        return None
+    frames = DatasetUnion([TransCGDataset(root, split="train", augment=False, cache_dir=cache, **_common(config))
+                           for root, cache in _roots_and_caches(config)])
+    count = min(config.bn_recalibration_frames, len(frames))
+    return Subset(frames, [round(i * (len(frames) - 1) / max(count - 1, 1)) for i in range(count)])
+
+
+def recalibrate(model, frames, device, batch_size: int) -> int:
+    """Recompute ``model``'s BatchNorm statistics on ``frames`` (:func:`transcg.batchnorm.recalibrate_batchnorm`,
+    fp32, the inference path); returns the number of frames."""
+    batches = (_to_device(b, device) for b in DataLoader(frames, batch_size=batch_size))
+    return recalibrate_batchnorm(model, batches, lambda m, b: m(b["rgb"], b["depth"], **model_inputs(m, b)))
+
+
+def _best_rule(bn_recalibration_frames: int) -> str:
+    """How a run's best RMSE was scored: a best kept under another rule is not comparable."""
+    return f"bn_recalibration_frames={bn_recalibration_frames}"
 
 
 def _to_device(batch: dict, device: torch.device) -> dict:
@@ -212,6 +249,7 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     train_set, eval_set = _datasets(config)
+    calibration = calibration_set(config)
     runner = StepRunner.from_config(config, device)
     model = runner.prepare(_initial_model(config).to(device))
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -221,6 +259,9 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     if checkpoint is not None:
         state = load_checkpoint(checkpoint, model, optimizer, scheduler)  # optimizer state follows the params
         start_epoch, best = state["epoch"] + 1, state["extra"].get("best_rmse", math.inf)
+        # a best scored another way (checkpoints older than the rule: running statistics) is not comparable
+        if state["extra"].get("best_rule", _best_rule(0)) != _best_rule(config.bn_recalibration_frames):
+            best = math.inf
     net = model
     if world > 1:
         ids = [device.index] if device.type == "cuda" else None
@@ -233,8 +274,8 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     tb = _tensorboard(out_dir) if rank == 0 else None
     row = rows[-1] if rows else {}
     for epoch in range(start_epoch, config.epochs):
-        row, best = _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn, optimizer,
-                               scheduler, device, config, rank, world, best, step_hook, runner)
+        row, best = _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, calibration, loss_fn,
+                               optimizer, scheduler, device, config, rank, world, best, step_hook, runner)
         if rank == 0:
             rows.append(row)
             write_log(out_dir, rows)
@@ -285,8 +326,8 @@ def _initial_variant(config: TrainConfig) -> GatedHeightDFNet:
     return wanted.train()
 
 
-def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn, optimizer, scheduler,
-               device, config, rank, world, best, step_hook, runner):
+def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, calibration, loss_fn, optimizer,
+               scheduler, device, config, rank, world, best, step_hook, runner):
     sampler.set_epoch(epoch)
     train_set.set_epoch(epoch)
     start = time.perf_counter()
@@ -294,7 +335,11 @@ def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn,
     losses = _train_epoch(net, loader, loss_fn, optimizer, device, config, rank, epoch, step_hook, runner)
     row = {"epoch": epoch, "lr": lr, **losses}
     scheduler.step()
-    if eval_set is not None and (epoch + 1) % config.eval_every == 0:
+    scored = eval_set is not None and (epoch + 1) % config.eval_every == 0
+    if calibration is not None and (scored or epoch == config.epochs - 1):
+        # every rank averages the same frames, so the statistics stay identical across ranks
+        row["bn_frames"] = recalibrate(model, calibration, device, max(config.batch_size // world, 1))
+    if scored:
         metrics = evaluate(model, eval_set, device, config.batch_size // world, rank, world, config.num_workers)
         row.update({f"eval_{k}": v for k, v in metrics.items()})
     row["time_s"] = time.perf_counter() - start
@@ -306,8 +351,9 @@ def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, loss_fn,
         save_weights(model, Path(config.out_dir) / "last.safetensors", metadata=meta)
         if improved or math.isinf(best):  # until an epoch is scored, the best is the last
             save_weights(model, Path(config.out_dir) / "best.safetensors", metadata=meta)
-        save_checkpoint(config.out_dir, epoch, model, optimizer, scheduler,
-                        extra={"best_rmse": best, "config": json.dumps(config.to_dict())})
+        extra = {"best_rmse": best, "best_rule": _best_rule(config.bn_recalibration_frames),
+                 "config": json.dumps(config.to_dict())}
+        save_checkpoint(config.out_dir, epoch, model, optimizer, scheduler, extra=extra)
     return row, best
 
 

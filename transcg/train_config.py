@@ -82,6 +82,11 @@ class TrainConfig:
     prediction_weight: float = 0.0
     #: Share of the training crops centred on a transparent pixel (``crop_size`` only).
     mask_crop_prob: float = MASK_CROP_PROB
+    #: Full-size training frames (spread evenly over the training set) that BatchNorm's running
+    #: statistics are recomputed on before every evaluation and after the last epoch
+    #: (:func:`transcg.batchnorm.recalibrate_batchnorm`); 0 keeps the running averages of the
+    #: training batches, which describe crops when ``crop_size`` is set.
+    bn_recalibration_frames: int = 32
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "eval_every"):
@@ -103,6 +108,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.init must be one of {INITS}, got {self.init!r}")
         if self.variant is not None:
             self.variant_config()  # validates it
+        if self.bn_recalibration_frames < 0:
+            raise ValueError(f"TrainConfig.bn_recalibration_frames must be >= 0, got {self.bn_recalibration_frames}")
         if not 0.0 <= self.mask_crop_prob <= 1.0:
             raise ValueError(f"TrainConfig.mask_crop_prob must be a probability, got {self.mask_crop_prob}")
         if self.eval_split == "val" and self.val_fraction <= 0:
