@@ -387,18 +387,21 @@ def test_saved_weights_carry_batchnorm_statistics_of_full_frames(tiny_root, tmp_
         _config(tiny_root, tmp_path / "x", bn_recalibration_frames=-1)
 
 
-@pytest.mark.parametrize("frames, best_epoch", [(2, 1), (0, 0)])
-def test_a_best_scored_before_recalibration_is_not_kept_on_resume(tiny_root, tmp_path, frames, best_epoch):
-    """A checkpoint from before the rule (no ``best_rule``, running statistics) resumed with recalibration
-    rescores the best from the next evaluation; resumed under its own rule it keeps its best."""
+@pytest.mark.parametrize("change, best_epoch", [("rule", 1), ("more data", 1), ("none", 0)])
+def test_a_best_scored_another_way_is_rescored_on_resume(tiny_root, tmp_path, change, best_epoch):
+    """A checkpoint whose best was scored another way (before BatchNorm recalibration: no ``best_rule``;
+    or on fewer datasets' validation scenes) rescores the best from the next evaluation; resumed as
+    it was run, it keeps its best."""
     out = tmp_path / "run"
-    train(_config(tiny_root, out, epochs=1, bn_recalibration_frames=0))
+    train(_config(tiny_root, out, epochs=1))
     state_path = latest_checkpoint(out) / "state.pt"
     state = torch.load(state_path, weights_only=False)
     state["extra"] = {**state["extra"], "best_rmse": 0.0}  # unbeatable: only a reset replaces it
-    del state["extra"]["best_rule"]
+    if change == "rule":
+        del state["extra"]["best_rule"]
     torch.save(state, state_path)
-    train(_config(tiny_root, out, epochs=2, bn_recalibration_frames=frames))
+    extra = (str(_write_tiny_dataset(tmp_path / "more", seed=1)),) if change == "more data" else ()
+    train(_config(tiny_root, out, epochs=2, extra_data_roots=extra))
     assert json.loads((out / "best.json").read_text())["metadata"]["epoch"] == best_epoch
 
 

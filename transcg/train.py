@@ -121,9 +121,11 @@ def recalibrate(model, frames, device, batch_size: int) -> int:
     return recalibrate_batchnorm(model, batches, lambda m, b: m(b["rgb"], b["depth"], **model_inputs(m, b)))
 
 
-def _best_rule(bn_recalibration_frames: int) -> str:
-    """How a run's best RMSE was scored: a best kept under another rule is not comparable."""
-    return f"bn_recalibration_frames={bn_recalibration_frames}"
+def _best_rule(config: TrainConfig) -> str:
+    """How a run's best RMSE is scored (the BatchNorm statistics, the datasets whose validation
+    scenes score it): a best kept under another rule is not comparable."""
+    roots = ",".join(Path(r).name for r in (config.data_root, *config.extra_data_roots))
+    return f"bn_recalibration_frames={config.bn_recalibration_frames};eval_split={config.eval_split};roots={roots}"
 
 
 def _to_device(batch: dict, device: torch.device) -> dict:
@@ -259,8 +261,8 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     if checkpoint is not None:
         state = load_checkpoint(checkpoint, model, optimizer, scheduler)  # optimizer state follows the params
         start_epoch, best = state["epoch"] + 1, state["extra"].get("best_rmse", math.inf)
-        # a best scored another way (checkpoints older than the rule: running statistics) is not comparable
-        if state["extra"].get("best_rule", _best_rule(0)) != _best_rule(config.bn_recalibration_frames):
+        # a best scored another way (more data, or a checkpoint older than the rule) is not comparable
+        if state["extra"].get("best_rule") != _best_rule(config):
             best = math.inf
     net = model
     if world > 1:
@@ -351,7 +353,7 @@ def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, calibrat
         save_weights(model, Path(config.out_dir) / "last.safetensors", metadata=meta)
         if improved or math.isinf(best):  # until an epoch is scored, the best is the last
             save_weights(model, Path(config.out_dir) / "best.safetensors", metadata=meta)
-        extra = {"best_rmse": best, "best_rule": _best_rule(config.bn_recalibration_frames),
+        extra = {"best_rmse": best, "best_rule": _best_rule(config),
                  "config": json.dumps(config.to_dict())}
         save_checkpoint(config.out_dir, epoch, model, optimizer, scheduler, extra=extra)
     return row, best
