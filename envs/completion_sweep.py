@@ -27,7 +27,7 @@ import dataclasses
 import json
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from envs.backends import SIM_IMAGE_SIZE
@@ -35,7 +35,7 @@ from envs.paper_table import in_processes
 from envs.run_trials import TrialsOptions, make_trials_backend
 from grasping.degraded import DegradedConfig
 from grasping.depth_sources import spec_uses_ground_truth, spec_uses_rgb, spec_uses_sensor
-from grasping.pipeline import GraspPipeline, MissingWeightsError, PipelineConfig
+from grasping.pipeline import GraspPipeline, MissingWeightsError, check_planner_options
 from grasping.trials import ExperimentRecord, TrialConfig, experiment_from_dict, run_experiment, total
 from transcg.io import atomic_write_json
 
@@ -73,8 +73,13 @@ class SweepConfig:
     camera: str = "d435"
     image_size: tuple = SIM_IMAGE_SIZE
     dfnet_weights: str | None = None
+    #: PipelineConfig overrides of every point's grasp selection (``TrialsOptions.planner``)
+    planner: dict = field(default_factory=dict)
+    #: ``TrialsOptions.guarded_approach_m`` of every point (None: a plain approach)
+    guarded_approach_m: float | None = None
 
     def __post_init__(self) -> None:
+        check_planner_options(self.planner)
         if self.min_attempts < 1 or self.min_experiments < 1 or self.max_experiments < self.min_experiments:
             raise ValueError(f"SweepConfig needs min_attempts >= 1 and 1 <= min_experiments <= max_experiments, got "
                              f"{self.min_attempts}, {self.min_experiments}, {self.max_experiments}")
@@ -98,7 +103,13 @@ class SweepConfig:
     def protocol(self) -> dict:
         """What a point's results depend on (checked when a sweep is resumed)."""
         keys = ("num_objects", "seed", "engine", "quality", "camera", "image_size", "dfnet_weights")
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items() if k in keys}
+        protocol = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items() if k in keys}
+        # sweeps older than the planner options had neither key: the defaults add none
+        if self.planner:
+            protocol["planner"] = dict(self.planner)
+        if self.guarded_approach_m is not None:
+            protocol["guarded_approach_m"] = self.guarded_approach_m
+        return protocol
 
 
 @dataclass(frozen=True)
@@ -138,7 +149,8 @@ def point_options(point: SweepPoint, config: SweepConfig) -> TrialsOptions:
     return TrialsOptions(experiments=config.max_experiments, num_objects=config.num_objects, seed=config.seed,
                          depths=(point.spec,), engine=config.engine, camera=camera, quality=config.quality,
                          image_size=tuple(config.image_size), dfnet_weights=config.dfnet_weights,
-                         skip_rgb=not spec_uses_rgb(point.spec))
+                         skip_rgb=not spec_uses_rgb(point.spec), planner=dict(config.planner),
+                         guarded_approach_m=config.guarded_approach_m)
 
 
 def is_done(experiments, config: SweepConfig) -> bool:
@@ -156,7 +168,7 @@ def run_point(point: SweepPoint, config: SweepConfig, work_dir) -> PointResult:
     if is_done(experiments, config):
         return PointResult(point, tuple(experiments), opts.camera, wall)
     try:
-        pipeline = GraspPipeline(PipelineConfig(depth=point.spec, dfnet_weights=config.dfnet_weights))
+        pipeline = GraspPipeline(opts.pipeline_config(point.spec))
     except MissingWeightsError as err:
         return PointResult(point, camera=opts.camera, skipped=str(err))
     seeds = opts.experiment_seeds()

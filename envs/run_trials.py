@@ -20,7 +20,8 @@ from envs.attempt_strips import save_attempt_strip
 from envs.rerun_log import Recording
 from envs.rerun_trials import TrialRecorder
 from grasping.depth_sources import check_depth_spec, spec_uses_ground_truth, spec_uses_rgb
-from grasping.pipeline import DETECTORS, GraspPipeline, PipelineConfig
+from grasping.pipeline import DETECTORS, GraspPipeline, PipelineConfig, check_planner_options
+from grasping.execute import ExecuteConfig
 from grasping.grasp_group import Grasp
 from grasping.trials import ExperimentRecord, TrialConfig, run_experiment
 
@@ -69,6 +70,11 @@ class TrialsOptions:
     on_plugin_error: str = "continue"  # a plug-in's failure: record it and go on, or "stop" that source's run
     device: str | None = None  # torch device of DFNet, the learned detector and plug-ins (None: their defaults)
     skip_rgb: bool = False  # sim: capture a black RGB (only where no depth source looks at it, no strips)
+    #: PipelineConfig overrides of the grasp selection (``grasping.pipeline.PLANNER_OPTIONS``, e.g.
+    #: ``{"ray_approach_max_deg": 30}``); {}: Table V's planner
+    planner: dict = field(default_factory=dict)
+    #: sim: a guarded approach this much past the grasp (``ExecuteConfig.guarded_approach_m``); None: Table V's
+    guarded_approach_m: float | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -81,6 +87,11 @@ class TrialsOptions:
             check_depth_spec(spec)
         if self.detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
+        check_planner_options(self.planner)
+        if self.guarded_approach_m is not None:
+            if self.backend != "sim":
+                raise ValueError("--guarded-approach needs the sim backend (the real arm offers no guarded move yet)")
+            ExecuteConfig(guarded_approach_m=self.guarded_approach_m)  # validates it
         if self.skip_rgb and (self.backend != "sim" or self.strip_dir is not None
                               or any(spec_uses_rgb(d) for d in self.depths)):
             raise ValueError(f"skip_rgb needs the sim backend, no strips and depth sources that never look at the "
@@ -98,6 +109,11 @@ class TrialsOptions:
             value = getattr(self, name)
             if value is not None and len(value) != n:
                 raise ValueError(f"--{name.replace('_', '-')} needs {n} numbers, got {len(value)}")
+
+    def pipeline_config(self, depth: str) -> PipelineConfig:
+        """The grasp pipeline's settings for the depth source ``depth``."""
+        return PipelineConfig(depth=depth, detector=self.detector, dfnet_weights=self.dfnet_weights,
+                              detector_weights=self.detector_weights, device=self.device, **self.planner)
 
     def trial_config(self) -> TrialConfig:
         """The protocol's parameters."""
@@ -122,7 +138,8 @@ def make_trials_backend(opts: TrialsOptions):
     return backend_from_options(opts.backend, engine=opts.engine, camera=opts.camera, quality=opts.quality,
                                 image_size=tuple(opts.image_size), scene_type="cluttered", split=opts.split,
                                 num_objects=opts.num_objects, objects_dir=opts.objects_dir, mesh_scale=opts.mesh_scale,
-                                drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb)[0]
+                                drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb,
+                                guarded_approach_m=opts.guarded_approach_m)[0]
 
 
 def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,
@@ -143,9 +160,7 @@ def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,
     with _recording(opts) as rec:
         # built once per depth source (weights loaded once), before the backend moves anything: a
         # missing weights file fails here
-        pipelines = {d: GraspPipeline(PipelineConfig(depth=d, detector=opts.detector, dfnet_weights=opts.dfnet_weights,
-                                                     detector_weights=opts.detector_weights, device=opts.device))
-                     for d in opts.depths}
+        pipelines = {d: GraspPipeline(opts.pipeline_config(d)) for d in opts.depths}
         if backend is not None:
             return {d: _run_one(opts, backend, p, progress, prompt, rec) for d, p in pipelines.items()}
         with make_trials_backend(opts) as own:  # the real backend stops the arm if anything raises

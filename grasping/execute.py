@@ -15,7 +15,10 @@ Optional capabilities (small Protocols, used when the devices offer them):
 ``ReachCheck.reachable(T_base_tcp)`` on the arm, ``Waiter.wait(duration_s)`` on the arm
 (otherwise ``time.sleep``), ``HeldObjectSensor.held_object()`` on the gripper (which object id
 was lifted), ``PreShape.open_to(width_m)`` on the gripper (open only to the grasp width plus
-``preshape_margin_m`` instead of fully, so narrow cups and clutter leave room for the fingers).
+``preshape_margin_m`` instead of fully, so narrow cups and clutter leave room for the fingers),
+``GuardedMove.move_until_contact(...)`` on the arm (``guarded_approach_m``: the approach goes that
+much deeper than the grasp and stops at the gripper's first contact force; an arm without it is an
+error when the option is set, not a silent plain approach).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 
 from grasping.device_protocols import MotionResult, Rig
 from grasping.grasp_group import Grasp, approach_offset, rotation_angles
+from grasping.robot_model import PAD_TIP_ADVANCE_M
 
 KINDS = ("success", "unreachable", "collision", "empty", "slipped")
 
@@ -52,6 +56,12 @@ class PreShape(Protocol):
     def open_to(self, width_m: float) -> float: ...
 
 
+@runtime_checkable
+class GuardedMove(Protocol):
+    def move_until_contact(self, T_base_tcp: np.ndarray, speed_mps: float, accel_mps2: float,
+                           force_n: float) -> MotionResult: ...
+
+
 #: How much wider than the grasp the fingers open before the approach (total, metres): room for
 #: the pads' placement error without sweeping through the neighbours. The planner checks the
 #: fingers at this opening (``grasping.pipeline.fingers_clear``).
@@ -72,6 +82,14 @@ class ExecuteConfig:
     close_speed_mps: float = 0.10
     min_width_m: float = 0.002
     preshape_margin_m: float | None = PRESHAPE_MARGIN_M  # None: always open fully
+    #: A guarded approach: go this much deeper than the grasp along its approach, stop where the
+    #: gripper first feels ``guard_force_n``, then back off ``guard_backoff_m`` (the pad tips advance
+    #: as the fingers close: closed where they touched, they press into what stopped them); a depth
+    #: error then moves the stop, not the grasp into air (issue 27). None: a plain approach to the
+    #: grasp (Table V's).
+    guarded_approach_m: float | None = None
+    guard_force_n: float = 5.0
+    guard_backoff_m: float = PAD_TIP_ADVANCE_M
 
     def __post_init__(self) -> None:
         for name in ("pregrasp_m", "lift_m", "transit_speed_mps", "approach_speed_mps",
@@ -80,6 +98,11 @@ class ExecuteConfig:
                 raise ValueError(f"ExecuteConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.hold_s < 0 or self.min_width_m < 0:
             raise ValueError("ExecuteConfig.hold_s and min_width_m must be >= 0")
+        if self.guarded_approach_m is not None and not (
+                self.guarded_approach_m >= 0 and self.guard_force_n > 0 and self.guard_backoff_m >= 0):
+            raise ValueError(f"ExecuteConfig: need guarded_approach_m >= 0 (or None), guard_force_n > 0 and "
+                             f"guard_backoff_m >= 0, got {self.guarded_approach_m}, {self.guard_force_n}, "
+                             f"{self.guard_backoff_m}")
 
 
 @dataclass(frozen=True)
@@ -161,6 +184,9 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     """
     if not isinstance(grasp, Grasp):
         raise TypeError(f"execute_grasp needs a grasping.grasp_group.Grasp, got {type(grasp).__name__}")
+    if config.guarded_approach_m is not None and not isinstance(rig.arm, GuardedMove):
+        raise ValueError(f"ExecuteConfig.guarded_approach_m needs an arm with move_until_contact; "
+                         f"{type(rig.arm).__name__} has none")
     width = grasp.width_m
     details = {"grasp_width_m": width, "T_world_tcp_goal": grasp.tcp_pose()}
     T_goal = tcp_goal(rig, grasp, config.pregrasp_m)
@@ -173,10 +199,17 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("pregrasp", res, details, "collision", "unreachable")
-    res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
+    res = _approach(rig, T_base_world @ T_goal, config)
     details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("approach", res, details, "collision", "unreachable")
+    if config.guarded_approach_m is not None:  # close, and lift, from where the approach stopped
+        details = {**details, "approach": res.message}
+        T_goal = rig.T_world_base @ rig.arm.tcp_pose() @ approach_offset(-config.guard_backoff_m)
+        res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
+        details = _note_contacts(details, res)
+        if not res.completed:
+            return _fail_motion("approach", res, details, "collision", "unreachable")
     closed_width = rig.gripper.close(config.force_n, config.close_speed_mps)
     details = {**details, "closed_width_m": closed_width}
     if closed_width < config.min_width_m or not rig.gripper.is_holding():
@@ -193,6 +226,14 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
                                                "final_width_m": rig.gripper.width()})
     _wait(rig, config.hold_s)
     return _final_outcome(rig, {**details, "lift_motion": res.message})
+
+
+def _approach(rig: Rig, T_base_goal: np.ndarray, config: ExecuteConfig) -> MotionResult:
+    """The straight approach to the grasp, or the guarded one past it (``guarded_approach_m``)."""
+    if config.guarded_approach_m is None:
+        return rig.arm.move_linear(T_base_goal, config.approach_speed_mps, config.accel_mps2)
+    return rig.arm.move_until_contact(T_base_goal @ approach_offset(config.guarded_approach_m),
+                                      config.approach_speed_mps, config.accel_mps2, config.guard_force_n)
 
 
 def _final_outcome(rig: Rig, details: dict) -> GraspOutcome:

@@ -27,8 +27,10 @@ over the table, fits the gripper and, when a ``reachable`` test is given, can be
 
 from __future__ import annotations
 
+import json
+import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 
@@ -42,7 +44,7 @@ from grasping.device_protocols import Frame
 from grasping.execute import PRESHAPE_MARGIN_M
 from grasping.grasp_group import Grasp, GraspGroup
 from grasping.pointcloud import CloudConfig, depth_to_cloud, voxel_downsample
-from grasping.robot_model import GRIPPER_STROKE_M
+from grasping.robot_model import GRIPPER_STROKE_M, PAD_TIP_ADVANCE_M
 from transcg.geometry import backproject, transform_points
 
 DETECTORS = ("analytic", "learned")
@@ -93,6 +95,12 @@ class PipelineConfig:
             table (``grasping.clearance``: what hits tall bottles and flutes), and whose fingers
             clear the cloud at the opening they descend with (:func:`fingers_clear`).
         preshape_margin_m: that opening beyond the grasp width (``ExecuteConfig.preshape_margin_m``).
+        ray_approach_max_deg: keep only grasps approaching within this many degrees of the camera
+            ray through their contact centre, and offer each grasp turned about its closing axis to
+            approach along that ray (:func:`ray_variants`); None: any approach (Table V's planner).
+            A depth error moves a point along its own ray, so a grasp along the ray meets the object
+            earlier or later on its own approach axis, where the fingers' length absorbs it,
+            instead of closing beside it (issue 27; docs/trials.md#planner-options).
         max_candidates: at most this many ranked grasps are tested for reachability.
         min_score: grasps scoring below this are ignored.
     """
@@ -108,11 +116,12 @@ class PipelineConfig:
     max_approach_z: float = -0.5
     max_width_m: float = GRIPPER_STROKE_M - 0.01
     min_tip_z_m: float = 0.01
-    tip_advance_m: float = 0.014
+    tip_advance_m: float = PAD_TIP_ADVANCE_M
     top_down_variants: bool = True
     width_penalty_per_m: float = 2.0
     body_clearance: bool = True
     preshape_margin_m: float = PRESHAPE_MARGIN_M
+    ray_approach_max_deg: float | None = None
     max_candidates: int = 50
     min_score: float = 0.0
 
@@ -122,9 +131,48 @@ class PipelineConfig:
             raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
         if self.num_points < 1 or self.max_candidates < 1:
             raise ValueError("num_points and max_candidates must be >= 1")
+        if self.ray_approach_max_deg is not None and not 0 < self.ray_approach_max_deg <= 90:
+            raise ValueError(f"ray_approach_max_deg must be in (0, 90] degrees or None, got {self.ray_approach_max_deg}")
         if not all(a < b for a, b in zip(self.workspace_min, self.workspace_max)):
             raise ValueError(f"workspace_min {self.workspace_min} must be below workspace_max "
                              f"{self.workspace_max} on every axis")
+
+
+#: The PipelineConfig fields a command line's ``--planner`` sets (the others have flags of their own).
+PLANNER_OPTIONS = tuple(f.name for f in fields(PipelineConfig)
+                        if f.name not in ("depth", "detector", "dfnet_weights", "detector_weights", "device"))
+
+
+def parse_planner_options(text: str) -> dict:
+    """``"ray_approach_max_deg=30,max_candidates=20"`` -> ``{"ray_approach_max_deg": 30, ...}``.
+
+    Values are JSON (``none`` is ``null``; lists become tuples); every name must be one of
+    :data:`PLANNER_OPTIONS` and the values must make a valid :class:`PipelineConfig`. An empty
+    text is ``{}``. Raises ValueError naming the option otherwise.
+    """
+    options = {}
+    for item in filter(None, (part.strip() for part in re.split(r",\s*(?=[A-Za-z_]\w*\s*=)", str(text).strip()))):
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in PLANNER_OPTIONS:
+            raise ValueError(f"--planner takes NAME=VALUE with NAME one of {', '.join(PLANNER_OPTIONS)}; got {item!r}")
+        value = value.strip()
+        try:
+            parsed = json.loads("null" if value.lower() == "none" else value)
+        except json.JSONDecodeError:
+            raise ValueError(f"--planner {name}: {value!r} is not a number, true/false, none or a [list]") from None
+        options[name] = tuple(parsed) if isinstance(parsed, list) else parsed
+    check_planner_options(options)
+    return options
+
+
+def check_planner_options(options: dict) -> None:
+    """Raise ValueError unless ``options`` (PipelineConfig overrides) name :data:`PLANNER_OPTIONS` only
+    and make a valid :class:`PipelineConfig`."""
+    unknown = sorted(set(options) - set(PLANNER_OPTIONS))
+    if unknown:
+        raise ValueError(f"planner options {unknown} are not among {', '.join(PLANNER_OPTIONS)}")
+    PipelineConfig(depth="raw", **options)
 
 
 def make_depth_source(name: str, dfnet_weights=None, device: str | None = None) -> FrameDepth:
@@ -164,14 +212,19 @@ def workspace_mask(depth_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, 
     return inside.reshape(depth_m.shape) & (depth_m > 0)
 
 
-def top_down_variants(grasps: GraspGroup, T_world_cam: np.ndarray, min_tilt: float = 0.3) -> GraspGroup:
-    """Each grasp turned about its closing (y) axis to approach as close to straight down as that
-    axis allows; the contact centre ``t + depth·x`` is kept. Grasps whose closing axis is within
-    ``asin(min_tilt)`` of vertical are left out. Camera frame in and out."""
+def turned_variants(grasps: GraspGroup, directions_cam: np.ndarray, min_tilt: float = 0.3) -> GraspGroup:
+    """Each grasp turned about its closing (y) axis to approach as close to its direction as that axis
+    allows; the contact centre ``t + depth·x`` is kept. Grasps whose closing axis is within
+    ``asin(min_tilt)`` of their direction are left out.
+
+    Args:
+        grasps: camera-frame grasps.
+        directions_cam: unit approach directions in the camera frame, (3,) for every grasp or (N, 3).
+    """
     R = grasps.rotations
-    down_cam = np.asarray(T_world_cam, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+    directions = np.broadcast_to(np.asarray(directions_cam, dtype=np.float64), (len(grasps), 3))
     y = R[:, :, 1]
-    x = down_cam[None] - (y @ down_cam)[:, None] * y
+    x = directions - np.einsum("ij,ij->i", y, directions)[:, None] * y
     norm = np.linalg.norm(x, axis=1)
     keep = np.nonzero(norm >= min_tilt)[0]
     if len(keep) == 0:
@@ -182,6 +235,29 @@ def top_down_variants(grasps: GraspGroup, T_world_cam: np.ndarray, min_tilt: flo
     R_new = np.stack([x, y, np.cross(x, y)], axis=2)
     return GraspGroup.from_components(grasps.scores[keep], grasps.widths[keep], grasps.heights[keep], depth,
                                       R_new, centre - depth[:, None] * x, grasps.object_ids[keep])
+
+
+def top_down_variants(grasps: GraspGroup, T_world_cam: np.ndarray, min_tilt: float = 0.3) -> GraspGroup:
+    """:func:`turned_variants` approaching straight down (world -z). Camera frame in and out."""
+    down_cam = np.asarray(T_world_cam, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+    return turned_variants(grasps, down_cam, min_tilt)
+
+
+def contact_rays(grasps: GraspGroup) -> np.ndarray:
+    """(N, 3) unit camera rays through each grasp's contact centre ``t + depth·x`` (camera frame)."""
+    centre = grasps.translations + grasps.depths[:, None] * grasps.rotations[:, :, 0]
+    return centre / np.linalg.norm(centre, axis=1, keepdims=True)
+
+
+def ray_variants(grasps: GraspGroup, min_tilt: float = 0.3) -> GraspGroup:
+    """:func:`turned_variants` approaching along the camera ray through each contact centre."""
+    return turned_variants(grasps, contact_rays(grasps), min_tilt) if len(grasps) else GraspGroup()
+
+
+def ray_angles_deg(grasps: GraspGroup) -> np.ndarray:
+    """(N,) degrees between each grasp's approach (x) and the camera ray through its contact centre."""
+    cosine = np.einsum("ij,ij->i", grasps.rotations[:, :, 0], contact_rays(grasps))
+    return np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
 
 
 #: Voxel size (metres) of the cloud the gripper-body and finger checks count points in.
@@ -241,6 +317,8 @@ def select_grasp(grasps: GraspGroup, T_world_cam: np.ndarray, config: PipelineCo
         (grasps.rotations[:, :, 2] @ T[:3, :3].T)[:, 2])
     ok = ((approach_world[:, 2] <= config.max_approach_z) & (grasps.scores >= config.min_score)
           & (grasps.widths <= config.max_width_m) & (tip_z >= config.min_tip_z_m))
+    if config.ray_approach_max_deg is not None:
+        ok &= ray_angles_deg(grasps) <= config.ray_approach_max_deg
     rank = grasps.scores - config.width_penalty_per_m * grasps.widths
     idx = np.nonzero(ok)[0]
     idx = idx[np.argsort(-rank[idx], kind="stable")]
@@ -308,13 +386,17 @@ class GraspPipeline:
             grasps = self.planner(cloud, seed=seed, down_cam=down_cam)
         else:
             grasps = self.planner(cloud, seed=seed)
-        if cfg.top_down_variants and len(grasps):
+        turns = [top_down_variants] if cfg.top_down_variants else []
+        if cfg.ray_approach_max_deg is not None:
+            turns.append(lambda g, T: ray_variants(g))
+        if turns and len(grasps):
             from grasping.grasp_collision import ModelFreeCollisionDetector
 
-            turned = top_down_variants(grasps, frame.T_world_cam)
-            if len(turned):
-                turned = ModelFreeCollisionDetector(cloud, 0.01).filter(turned)
-            grasps = (grasps + turned).sort_by_score()
+            variants = [v for v in (turn(grasps, frame.T_world_cam) for turn in turns) if len(v)]
+            collisions = ModelFreeCollisionDetector(cloud, 0.01) if variants else None
+            for turned in variants:
+                grasps = grasps + collisions.filter(turned)
+            grasps = grasps.sort_by_score()
         return grasps
 
     def __call__(self, frame: Frame) -> Grasp | None:

@@ -62,6 +62,8 @@ R_FLANGE_TCP = ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0))
 
 #: Finger opening of the 2F-85 when fully open, metres (85 mm stroke).
 GRIPPER_STROKE_M = 0.085
+#: How far the 2F-85's pad tips move forward along the approach as the fingers close, metres.
+PAD_TIP_ADVANCE_M = 0.014
 #: 2F-85 datasheet ranges of the grip force and the finger speed.
 GRIP_FORCE_RANGE_N = (20.0, 235.0)
 GRIP_SPEED_RANGE_MPS = (0.02, 0.15)

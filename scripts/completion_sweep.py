@@ -62,6 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", default="d435", choices=("d435", "l515"), help="the references' sensor model")
     p.add_argument("--image-size", type=image_size, default=SIM_IMAGE_SIZE)
     p.add_argument("--dfnet-weights", help="DFNet .safetensors (default transcg/weights/dfnet.safetensors)")
+    p.add_argument("--planner", default="", metavar="NAME=VALUE,...", help="grasp-selection options of every point "
+                   "(grasping.pipeline.PipelineConfig), e.g. ray_approach_max_deg=30; default: Table V's planner")
+    p.add_argument("--guarded-approach", type=float, default=None, metavar="M", help="approach M metres past each "
+                   "grasp, stopping at the gripper's first contact; default: Table V's plain approach")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="points run in this many processes")
     p.add_argument("--work-dir", default=str(ROOT / "runs" / "completion_sweep"),
                    help="where each point's experiments are kept (a rerun resumes from them)")
@@ -80,6 +84,7 @@ def main(argv=None) -> dict:
     from envs.completion_sweep import SweepConfig, load_sweep, run_sweep
     from envs.run_trials import parse_count
     from envs.sweep_report import findings, findings_text, markdown_table, write_sweep_outputs
+    from grasping.pipeline import parse_planner_options
 
     args = build_parser().parse_args(argv)
     if args.workers < 1:
@@ -89,7 +94,8 @@ def main(argv=None) -> dict:
                          min_experiments=args.min_experiments, max_experiments=args.max_experiments,
                          num_objects=parse_count(args.num_objects), seed=args.seed, engine=args.engine,
                          quality=args.quality, camera=args.camera, image_size=tuple(args.image_size),
-                         dfnet_weights=args.dfnet_weights)
+                         dfnet_weights=args.dfnet_weights, planner=parse_planner_options(args.planner),
+                         guarded_approach_m=args.guarded_approach)
     start = time.perf_counter()
     if args.report_only:
         results = load_sweep(config, args.work_dir)

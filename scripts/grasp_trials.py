@@ -82,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tracker-pose", type=floats, help="real backend: T_world_tracker as 16 numbers, row-major "
                    "(default: the config's cell.T_world_tracker; without one, objects are only counted)")
     p.add_argument("--dfnet-weights", help="DFNet .safetensors (default transcg/weights/dfnet.safetensors)")
+    p.add_argument("--planner", default="", metavar="NAME=VALUE,...",
+                   help="grasp-selection options (grasping.pipeline.PipelineConfig), e.g. ray_approach_max_deg=30 "
+                        "(docs/trials.md#planner-options); default: Table V's planner")
+    p.add_argument("--guarded-approach", type=float, default=None, metavar="M",
+                   help="sim: approach M metres past each grasp, stopping at the gripper's first contact "
+                        "(docs/trials.md#planner-options); default: Table V's plain approach")
     p.add_argument("--device", help="torch device of DFNet, the learned detector and plug-ins: cpu, cuda, cuda:1 "
                    "(default: CUDA when available, else CPU)")
     p.add_argument("--on-plugin-error", default="continue", choices=("continue", "stop"),
@@ -108,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def options_from_args(args):
     from envs.run_trials import TrialsOptions, parse_count
+    from grasping.pipeline import parse_planner_options
     from grasping.depth_sources import split_depth_list
 
     return TrialsOptions(
@@ -118,7 +125,9 @@ def options_from_args(args):
         real_config=args.real_config,
         execute=args.execute, dfnet_weights=args.dfnet_weights, detector_weights=args.detector_weights,
         strip_dir=args.strip, rerun=args.rerun,
-        on_plugin_error=args.on_plugin_error, device=args.device, drop_xyz=args.drop_xyz, home_joints=args.home_joints, tracker_pose=args.tracker_pose)
+        on_plugin_error=args.on_plugin_error, device=args.device, drop_xyz=args.drop_xyz, home_joints=args.home_joints,
+        tracker_pose=args.tracker_pose, planner=parse_planner_options(args.planner),
+        guarded_approach_m=args.guarded_approach)
 
 
 @cli_errors
@@ -178,6 +187,7 @@ def per_object_main(args) -> dict:
 def paper_main(args) -> dict:
     """``--paper``: every depth source with the paper's protocol; writes the table and chart."""
     from envs.paper_table import PAPER_DEPTHS, markdown_table, paper_options, run_paper, write_paper_outputs
+    from grasping.pipeline import parse_planner_options
     from grasping.trials import format_table_v
 
     if args.backend != "sim":
@@ -186,7 +196,8 @@ def paper_main(args) -> dict:
     opts = paper_options(seed=args.seed, engine=args.engine, image_size=args.image_size,
                          dfnet_weights=args.dfnet_weights, detector=args.detector,
                          detector_weights=args.detector_weights, device=args.device,
-                         on_plugin_error=args.on_plugin_error)
+                         on_plugin_error=args.on_plugin_error, planner=parse_planner_options(args.planner),
+                         guarded_approach_m=args.guarded_approach)
     start = time.perf_counter()
     rows = run_paper(opts, depths=PAPER_DEPTHS + plugins, progress=not args.no_progress, workers=args.workers)
     wall = round(time.perf_counter() - start, 1)
@@ -197,7 +208,9 @@ def paper_main(args) -> dict:
             print(format_table_v(r.experiments, title=f"\nTable V ({r.depth}, sim/{r.engine}/{r.camera}, "
                                                        f"{r.wall_s / 60:.1f} min)"))
     command = ("python scripts/grasp_trials.py --paper" + (f" --seed {args.seed}" if args.seed else "")
-               + (f" --depth {','.join(plugins)}" if plugins else ""))
+               + (f" --depth {','.join(plugins)}" if plugins else "")
+               + (f" --planner {args.planner}" if args.planner else "")
+               + (f" --guarded-approach {args.guarded_approach}" if args.guarded_approach is not None else ""))
     paths = write_paper_outputs(rows, args.out_dir, {**opts.to_dict(), "wall_time_s": wall}, command)
     print(f"\n{markdown_table(rows)}\n\nwrote {', '.join(map(str, paths.values()))} in {wall / 60:.1f} min")
     summary = {f"{r.depth}/{r.engine}": (r.totals or {"skipped": r.skipped}) for r in rows}

@@ -74,16 +74,19 @@ class ContactMonitor:
         self._target, self._closed = target, closed
         self._start = {k: world.object_pose(k) for k in world.object_ids}
         self.peak_force_n = 0.0
+        self.gripper_force_n = 0.0  # the gripper's summed contact force at the last check, N
         self.touched: dict[tuple[str, str], float] = {}  # (link, body) -> its peak force, N
 
     def check(self) -> tuple[str, str] | None:
         """``(contact "link <-> body", reason)`` if the motion must stop now, else ``None``."""
-        total, now = 0.0, {}
+        total, gripper, now = 0.0, 0.0, {}
         for link, body, force in self._world.robot_contact_forces():
             if self._closed and self._world.is_gripper_body(link) and body != "table":
                 continue  # the grip on the held object
             total += force
+            gripper += force if self._world.is_gripper_body(link) else 0.0
             now[(link, body)] = now.get((link, body), 0.0) + force
+        self.gripper_force_n = gripper
         for pair, force in now.items():
             self.touched[pair] = max(self.touched.get(pair, 0.0), force)
         self.peak_force_n = max(self.peak_force_n, total)

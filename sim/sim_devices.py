@@ -100,6 +100,17 @@ class SimArm:
     def move_linear(self, T_base_tcp, speed_mps: float = 0.25, accel_mps2: float = 0.5) -> MotionResult:
         """Straight TCP move to ``T_base_tcp``; not executed (reported) if a waypoint is
         unreachable or would need a joint faster than ``MAX_JOINT_SPEED_RPS``."""
+        return self._linear(T_base_tcp, speed_mps, accel_mps2, None)
+
+    def move_until_contact(self, T_base_tcp, speed_mps: float, accel_mps2: float, force_n: float) -> MotionResult:
+        """:meth:`move_linear` that stops where the gripper's summed contact force first reaches
+        ``force_n`` newtons (a guarded move, as a UR's ``moveUntilContact``): completed, with the
+        message ``"stopped at contact ..."``. The protective stop still applies to the rest."""
+        if not force_n > 0:
+            raise ValueError(f"force_n must be > 0, got {force_n}")
+        return self._linear(T_base_tcp, speed_mps, accel_mps2, float(force_n))
+
+    def _linear(self, T_base_tcp, speed_mps: float, accel_mps2: float, guard_n: float | None) -> MotionResult:
         _check_caps("speed_mps", speed_mps, MAX_TCP_SPEED_MPS)
         _check_caps("accel_mps2", accel_mps2, MAX_TCP_ACCEL_MPS2)
         traj = plan_linear(self.tcp_pose(), T_base_tcp, speed_mps, accel_mps2)
@@ -107,7 +118,7 @@ class SimArm:
                                                 dt_s=0.02, max_joint_speed_rps=MAX_JOINT_SPEED_RPS)
         if reason:
             return MotionResult(False, None, f"not executed: {reason}")
-        return self._run(lambda ts: interpolate_waypoints(times, qs, ts), traj.duration, qs[-1])
+        return self._run(lambda ts: interpolate_waypoints(times, qs, ts), traj.duration, qs[-1], guard_n)
 
     def stop(self) -> None:
         self._world.set_arm_target(self._world.arm_q())
@@ -124,8 +135,9 @@ class SimArm:
             raise ValueError(f"duration_s must be >= 0, got {duration_s}")
         self._world.step(int(round(duration_s / self._world.dt)))
 
-    def _run(self, targets, duration_s: float, q_goal: np.ndarray) -> MotionResult:
-        """Servo along ``targets(times (n,) s) -> joint targets (n, 6)``, one per physics step."""
+    def _run(self, targets, duration_s: float, q_goal: np.ndarray, guard_n: float | None = None) -> MotionResult:
+        """Servo along ``targets(times (n,) s) -> joint targets (n, 6)``, one per physics step;
+        with ``guard_n``, stop (completed) once the gripper's contact force reaches it."""
         w = self._world
         every = w.config.collision_check_every
         monitor = ContactMonitor(w, self.protective_stop, self.target, self._state.closed)
@@ -145,6 +157,10 @@ class SimArm:
                     self.stop()
                     return self._result(False, monitor, hit, f"protective stop ({hit[1]}) at "
                                                              f"t={i * w.dt:.3f}s of {duration_s:.3f}s")
+                if guard_n is not None and monitor.gripper_force_n >= guard_n:
+                    self.stop()
+                    return self._result(True, monitor, first, f"stopped at contact ({monitor.gripper_force_n:.1f} N) "
+                                                              f"at t={i * w.dt:.3f}s of {duration_s:.3f}s")
             if i >= n_move and np.max(np.abs(w.arm_q() - q_goal)) < self._tol:
                 return self._result(True, monitor, first, "")
         err = float(np.max(np.abs(w.arm_q() - q_goal)))

@@ -1,6 +1,7 @@
 """Grasp selection in the pipeline: known geometry with known answers."""
 
 import numpy as np
+import pytest
 
 from grasping.grasp_group import GraspGroup
 from grasping.pipeline import PipelineConfig, fingers_clear, select_grasp
@@ -36,3 +37,67 @@ def test_select_grasp_skips_grasps_whose_opened_fingers_hit_the_cloud():
     np.testing.assert_allclose(chosen.pose[:3, 3], centres[1])
     tight = PipelineConfig(depth="gt", min_tip_z_m=-10.0, max_approach_z=1.0, preshape_margin_m=0.0)
     np.testing.assert_allclose(select_grasp(grasps, T_world_cam, tight, cloud_cam=wall).pose[:3, 3], centres[0])
+
+
+def _rotation(approach, closing) -> np.ndarray:
+    x = np.asarray(approach, float) / np.linalg.norm(approach)
+    y = np.asarray(closing, float) - np.dot(closing, x) * x
+    y /= np.linalg.norm(y)
+    return np.stack([x, y, np.cross(x, y)], axis=1)
+
+
+def test_ray_variants_approach_along_the_camera_ray_and_keep_the_contacts():
+    """A grasp at (0.1, 0, 0.5) approaching sideways (+x) with its closing axis along camera y turns
+    about y to approach along its ray (0.1, 0, 0.5)/|.|; the contact centre stays where it was."""
+    from grasping.pipeline import ray_angles_deg, ray_variants
+
+    R = _rotation([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    centre, depth = np.array([0.1, 0.0, 0.5]), 0.02
+    grasp = GraspGroup.from_components([0.8], 0.04, 0.02, depth, R[None], (centre - depth * R[:, 0])[None])
+    assert ray_angles_deg(grasp)[0] == pytest.approx(np.degrees(np.arccos(0.1 / np.linalg.norm(centre))))
+    turned = ray_variants(grasp)
+    ray = centre / np.linalg.norm(centre)
+    np.testing.assert_allclose(turned.rotations[0][:, 0], ray, atol=1e-12)
+    np.testing.assert_allclose(turned.rotations[0][:, 1], [0.0, 1.0, 0.0], atol=1e-12)  # same closing axis
+    np.testing.assert_allclose(turned.translations[0] + depth * ray, centre, atol=1e-12)
+    assert ray_angles_deg(turned)[0] == pytest.approx(0.0, abs=1e-5) and turned.widths[0] == 0.04
+    R_across = _rotation([1.0, 0.0, 0.0], [0.0, 0.0, 1.0])  # closes along the ray of (0, 0, 0.5)
+    across = GraspGroup.from_components([0.8], 0.04, 0.02, depth, R_across[None],
+                                        (np.array([0.0, 0.0, 0.5]) - depth * R_across[:, 0])[None])
+    assert len(ray_variants(across)) == 0  # no turn about the closing axis reaches the ray
+
+
+def test_select_grasp_keeps_only_grasps_near_the_ray_when_asked():
+    centres = np.array([[0.0, 0.0, 0.5], [0.05, 0.0, 0.5]])
+    steep = _rotation([0.0, 0.0, 1.0], [0.0, 1.0, 0.0])  # along the ray of the first centre
+    tilted = _rotation([np.sin(np.radians(50)), 0.0, np.cos(np.radians(50))], [0.0, 1.0, 0.0])
+    grasps = GraspGroup.from_components([0.9, 0.5], 0.02, 0.02, 0.0, np.stack([tilted, steep]), centres[::-1])
+    free = PipelineConfig(depth="gt", min_tip_z_m=-10.0, max_approach_z=1.0, body_clearance=False)
+    np.testing.assert_allclose(select_grasp(grasps, np.eye(4), free).pose[:3, 3], centres[1])
+    along = PipelineConfig(depth="gt", min_tip_z_m=-10.0, max_approach_z=1.0, body_clearance=False,
+                           ray_approach_max_deg=30.0)
+    np.testing.assert_allclose(select_grasp(grasps, np.eye(4), along).pose[:3, 3], centres[0])
+    with pytest.raises(ValueError, match="ray_approach_max_deg"):
+        PipelineConfig(ray_approach_max_deg=120.0)
+
+
+def test_planner_options_parse_into_a_valid_pipeline_config_or_fail_naming_the_option():
+    from envs.run_trials import TrialsOptions
+    from grasping.pipeline import parse_planner_options
+
+    options = parse_planner_options("ray_approach_max_deg=30, max_candidates=20,workspace_min=[-0.2,-0.2,0.004]")
+    assert options == {"ray_approach_max_deg": 30, "max_candidates": 20, "workspace_min": (-0.2, -0.2, 0.004)}
+    assert parse_planner_options("") == {} and parse_planner_options("ray_approach_max_deg=none") == {
+        "ray_approach_max_deg": None}
+    config = TrialsOptions(depths=("raw",), planner=options).pipeline_config("raw")
+    assert config.ray_approach_max_deg == 30 and config.max_candidates == 20 and config.depth == "raw"
+    for text, match in (("depth=gt", "NAME one of"), ("bogus=1", "NAME one of"), ("max_candidates", "NAME=VALUE"),
+                        ("ray_approach_max_deg=abc", "not a number"), ("ray_approach_max_deg=95", r"\(0, 90\]")):
+        with pytest.raises(ValueError, match=match):
+            parse_planner_options(text)
+    with pytest.raises(ValueError, match="not among"):
+        TrialsOptions(depths=("raw",), planner={"dfnet_weights": "x"})
+    with pytest.raises(ValueError, match="sim backend"):
+        TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", guarded_approach_m=0.03)
+    with pytest.raises(ValueError, match="guarded_approach_m >= 0"):
+        TrialsOptions(depths=("raw",), guarded_approach_m=-0.01)

@@ -366,3 +366,23 @@ def test_wrist_camera_follows_tcp():
         SimCamera(world, None, None)
     with pytest.raises(RuntimeError, match="no SceneCapture"):
         cam.capture()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_guarded_approach_reaches_a_box_that_the_grasp_stops_short_of(engine):
+    """A grasp planned 2.5 cm above the 40 mm box's top (a depth error towards the camera) closes on
+    air; approached guarded 6 cm past it, the pads stop on the table, back off, and grasp the box.
+    A grasp at the right depth still succeeds guarded."""
+    from grasping.execute import ExecuteConfig
+
+    short = Grasp(_pose(R_DOWN, [0, 0, 0.085]), 0.05, 0.02)
+    plain = execute_grasp(_rig(engine, box_object())[0], short, ExecuteConfig(min_width_m=0.0))
+    assert plain.kind == "empty"
+    guarded = ExecuteConfig(min_width_m=0.0, guarded_approach_m=0.06)
+    rig, world = _rig(engine, box_object())
+    out = execute_grasp(rig, short, guarded)
+    assert out.success and out.object_id == 5, out
+    assert out.details["approach"].startswith("stopped at contact")
+    assert world.object_pose(5)[2, 3] > 0.13
+    right = execute_grasp(_rig(engine, box_object())[0], Grasp(_pose(R_DOWN, [0, 0, 0.04]), 0.05, 0.02), guarded)
+    assert right.success, right
