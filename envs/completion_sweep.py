@@ -75,8 +75,8 @@ class SweepConfig:
     dfnet_weights: str | None = None
     #: PipelineConfig overrides of every point's grasp selection (``TrialsOptions.planner``)
     planner: dict = field(default_factory=dict)
-    #: ``TrialsOptions.guarded_approach_m`` of every point (None: a plain approach)
-    guarded_approach_m: float | None = None
+    #: ``TrialsOptions.guarded_retry_m`` of every point (None: one close)
+    guarded_retry_m: float | None = None
 
     def __post_init__(self) -> None:
         check_planner_options(self.planner)
@@ -107,8 +107,8 @@ class SweepConfig:
         # sweeps older than the planner options had neither key: the defaults add none
         if self.planner:
             protocol["planner"] = dict(self.planner)
-        if self.guarded_approach_m is not None:
-            protocol["guarded_approach_m"] = self.guarded_approach_m
+        if self.guarded_retry_m is not None:
+            protocol["guarded_retry_m"] = self.guarded_retry_m
         return protocol
 
 
@@ -150,7 +150,7 @@ def point_options(point: SweepPoint, config: SweepConfig) -> TrialsOptions:
                          depths=(point.spec,), engine=config.engine, camera=camera, quality=config.quality,
                          image_size=tuple(config.image_size), dfnet_weights=config.dfnet_weights,
                          skip_rgb=not spec_uses_rgb(point.spec), planner=dict(config.planner),
-                         guarded_approach_m=config.guarded_approach_m)
+                         guarded_retry_m=config.guarded_retry_m)
 
 
 def is_done(experiments, config: SweepConfig) -> bool:

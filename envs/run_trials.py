@@ -73,8 +73,8 @@ class TrialsOptions:
     #: PipelineConfig overrides of the grasp selection (``grasping.pipeline.PLANNER_OPTIONS``, e.g.
     #: ``{"ray_approach_max_deg": 30}``); {}: Table V's planner
     planner: dict = field(default_factory=dict)
-    #: sim: a guarded approach this much past the grasp (``ExecuteConfig.guarded_approach_m``); None: Table V's
-    guarded_approach_m: float | None = None
+    #: sim: after a close on nothing, a guarded retry up to this much deeper (``ExecuteConfig.guarded_retry_m``); None: Table V's
+    guarded_retry_m: float | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -88,10 +88,10 @@ class TrialsOptions:
         if self.detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
         check_planner_options(self.planner)
-        if self.guarded_approach_m is not None:
+        if self.guarded_retry_m is not None:
             if self.backend != "sim":
-                raise ValueError("--guarded-approach needs the sim backend (the real arm offers no guarded move yet)")
-            ExecuteConfig(guarded_approach_m=self.guarded_approach_m)  # validates it
+                raise ValueError("--guarded-retry needs the sim backend (the real arm offers no guarded move yet)")
+            ExecuteConfig(guarded_retry_m=self.guarded_retry_m)  # validates it
         if self.skip_rgb and (self.backend != "sim" or self.strip_dir is not None
                               or any(spec_uses_rgb(d) for d in self.depths)):
             raise ValueError(f"skip_rgb needs the sim backend, no strips and depth sources that never look at the "
@@ -139,7 +139,7 @@ def make_trials_backend(opts: TrialsOptions):
                                 image_size=tuple(opts.image_size), scene_type="cluttered", split=opts.split,
                                 num_objects=opts.num_objects, objects_dir=opts.objects_dir, mesh_scale=opts.mesh_scale,
                                 drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb,
-                                guarded_approach_m=opts.guarded_approach_m)[0]
+                                guarded_retry_m=opts.guarded_retry_m)[0]
 
 
 def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,

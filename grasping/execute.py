@@ -16,9 +16,9 @@ Optional capabilities (small Protocols, used when the devices offer them):
 (otherwise ``time.sleep``), ``HeldObjectSensor.held_object()`` on the gripper (which object id
 was lifted), ``PreShape.open_to(width_m)`` on the gripper (open only to the grasp width plus
 ``preshape_margin_m`` instead of fully, so narrow cups and clutter leave room for the fingers),
-``GuardedMove.move_until_contact(...)`` on the arm (``guarded_approach_m``: the approach goes that
-much deeper than the grasp and stops at the gripper's first contact force; an arm without it is an
-error when the option is set, not a silent plain approach).
+``GuardedMove.move_until_contact(...)`` on the arm (``guarded_retry_m``: after a close on nothing,
+the gripper opens and approaches up to that much deeper, stopping at its first contact force, and
+closes again; an arm without it is an error when the option is set, not a silent plain attempt).
 """
 
 from __future__ import annotations
@@ -82,12 +82,15 @@ class ExecuteConfig:
     close_speed_mps: float = 0.10
     min_width_m: float = 0.002
     preshape_margin_m: float | None = PRESHAPE_MARGIN_M  # None: always open fully
-    #: A guarded approach: go this much deeper than the grasp along its approach, stop where the
-    #: gripper first feels ``guard_force_n``, then back off ``guard_backoff_m`` (the pad tips advance
-    #: as the fingers close: closed where they touched, they press into what stopped them); a depth
-    #: error then moves the stop, not the grasp into air (issue 27). None: a plain approach to the
-    #: grasp (Table V's).
-    guarded_approach_m: float | None = None
+    #: A guarded retry: when the close finds nothing, open, approach up to this much deeper along
+    #: the approach, stop where the gripper first feels ``guard_force_n``, back off ``guard_backoff_m``
+    #: (never above the first try; the pad tips advance as the fingers close, so closed where they
+    #: touched they press into what stopped them) and close again. A grasp planned short of the
+    #: object by a depth error then still reaches it, while one planned right is executed exactly as
+    #: without the option (going past every grasp to the first contact moved the pads off the necks
+    #: the planner chose: the oracle fell from 97 % to 73 %; issue 27, docs/trials.md#planner-options).
+    #: None: one close (Table V's).
+    guarded_retry_m: float | None = None
     guard_force_n: float = 5.0
     guard_backoff_m: float = PAD_TIP_ADVANCE_M
 
@@ -98,10 +101,10 @@ class ExecuteConfig:
                 raise ValueError(f"ExecuteConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.hold_s < 0 or self.min_width_m < 0:
             raise ValueError("ExecuteConfig.hold_s and min_width_m must be >= 0")
-        if self.guarded_approach_m is not None and not (
-                self.guarded_approach_m >= 0 and self.guard_force_n > 0 and self.guard_backoff_m >= 0):
-            raise ValueError(f"ExecuteConfig: need guarded_approach_m >= 0 (or None), guard_force_n > 0 and "
-                             f"guard_backoff_m >= 0, got {self.guarded_approach_m}, {self.guard_force_n}, "
+        if self.guarded_retry_m is not None and not (
+                self.guarded_retry_m >= 0 and self.guard_force_n > 0 and self.guard_backoff_m >= 0):
+            raise ValueError(f"ExecuteConfig: need guarded_retry_m >= 0 (or None), guard_force_n > 0 and "
+                             f"guard_backoff_m >= 0, got {self.guarded_retry_m}, {self.guard_force_n}, "
                              f"{self.guard_backoff_m}")
 
 
@@ -184,8 +187,8 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     """
     if not isinstance(grasp, Grasp):
         raise TypeError(f"execute_grasp needs a grasping.grasp_group.Grasp, got {type(grasp).__name__}")
-    if config.guarded_approach_m is not None and not isinstance(rig.arm, GuardedMove):
-        raise ValueError(f"ExecuteConfig.guarded_approach_m needs an arm with move_until_contact; "
+    if config.guarded_retry_m is not None and not isinstance(rig.arm, GuardedMove):
+        raise ValueError(f"ExecuteConfig.guarded_retry_m needs an arm with move_until_contact; "
                          f"{type(rig.arm).__name__} has none")
     width = grasp.width_m
     details = {"grasp_width_m": width, "T_world_tcp_goal": grasp.tcp_pose()}
@@ -199,20 +202,22 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("pregrasp", res, details, "collision", "unreachable")
-    res = _approach(rig, T_base_world @ T_goal, config)
+    res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
     details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("approach", res, details, "collision", "unreachable")
-    if config.guarded_approach_m is not None:  # close, and lift, from where the approach stopped
-        details = {**details, "approach": res.message}
-        T_goal = rig.T_world_base @ rig.arm.tcp_pose() @ approach_offset(-config.guard_backoff_m)
-        res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
-        details = _note_contacts(details, res)
-        if not res.completed:
-            return _fail_motion("approach", res, details, "collision", "unreachable")
     closed_width = rig.gripper.close(config.force_n, config.close_speed_mps)
     details = {**details, "closed_width_m": closed_width}
-    if closed_width < config.min_width_m or not rig.gripper.is_holding():
+    empty = _closed_on_nothing(rig, closed_width, config)
+    if empty and config.guarded_retry_m is not None:
+        res, T_goal = _retry_deeper(rig, T_goal, width, config)
+        details = _note_contacts({**details, "retry": res.message}, res)
+        if not res.completed:
+            return _fail_motion("retry", res, details, "collision", "unreachable")
+        closed_width = rig.gripper.close(config.force_n, config.close_speed_mps)
+        details = {**details, "closed_width_m": closed_width}
+        empty = _closed_on_nothing(rig, closed_width, config)
+    if empty:
         rig.gripper.open()
         return GraspOutcome(False, "empty", {**details, "stage": "close"})
     T_lift = T_goal.copy()
@@ -228,12 +233,24 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     return _final_outcome(rig, {**details, "lift_motion": res.message})
 
 
-def _approach(rig: Rig, T_base_goal: np.ndarray, config: ExecuteConfig) -> MotionResult:
-    """The straight approach to the grasp, or the guarded one past it (``guarded_approach_m``)."""
-    if config.guarded_approach_m is None:
-        return rig.arm.move_linear(T_base_goal, config.approach_speed_mps, config.accel_mps2)
-    return rig.arm.move_until_contact(T_base_goal @ approach_offset(config.guarded_approach_m),
-                                      config.approach_speed_mps, config.accel_mps2, config.guard_force_n)
+def _closed_on_nothing(rig: Rig, closed_width: float, config: ExecuteConfig) -> bool:
+    return closed_width < config.min_width_m or not rig.gripper.is_holding()
+
+
+def _retry_deeper(rig: Rig, T_goal: np.ndarray, width_m: float, config: ExecuteConfig):
+    """Open, approach guarded up to ``guarded_retry_m`` past the world TCP goal ``T_goal``, back off;
+    returns the last motion's result and the world TCP pose to close and lift from."""
+    T_base_world = np.linalg.inv(rig.T_world_base)
+    _preshape(rig, width_m, config)
+    res = rig.arm.move_until_contact(T_base_world @ T_goal @ approach_offset(config.guarded_retry_m),
+                                     config.approach_speed_mps, config.accel_mps2, config.guard_force_n)
+    if not res.completed:
+        return res, T_goal
+    reached = float((rig.T_world_base @ rig.arm.tcp_pose())[:3, 3] @ T_goal[:3, 0] - T_goal[:3, 3] @ T_goal[:3, 0])
+    T_close = T_goal @ approach_offset(max(0.0, reached - config.guard_backoff_m))
+    back = rig.arm.move_linear(T_base_world @ T_close, config.approach_speed_mps, config.accel_mps2)
+    return (MotionResult(back.completed, back.collision, f"{res.message}; {back.message}".strip("; "),
+                         max(res.peak_force_n, back.peak_force_n), res.contacts + back.contacts), T_close)
 
 
 def _final_outcome(rig: Rig, details: dict) -> GraspOutcome:

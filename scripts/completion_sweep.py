@@ -64,8 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dfnet-weights", help="DFNet .safetensors (default transcg/weights/dfnet.safetensors)")
     p.add_argument("--planner", default="", metavar="NAME=VALUE,...", help="grasp-selection options of every point "
                    "(grasping.pipeline.PipelineConfig), e.g. ray_approach_max_deg=30; default: Table V's planner")
-    p.add_argument("--guarded-approach", type=float, default=None, metavar="M", help="approach M metres past each "
-                   "grasp, stopping at the gripper's first contact; default: Table V's plain approach")
+    p.add_argument("--guarded-retry", type=float, default=None, metavar="M", help="after a close on nothing, "
+                   "retry up to M metres deeper, stopping at the gripper's first contact; default: one close")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="points run in this many processes")
     p.add_argument("--work-dir", default=str(ROOT / "runs" / "completion_sweep"),
                    help="where each point's experiments are kept (a rerun resumes from them)")
@@ -95,7 +95,7 @@ def main(argv=None) -> dict:
                          num_objects=parse_count(args.num_objects), seed=args.seed, engine=args.engine,
                          quality=args.quality, camera=args.camera, image_size=tuple(args.image_size),
                          dfnet_weights=args.dfnet_weights, planner=parse_planner_options(args.planner),
-                         guarded_approach_m=args.guarded_approach)
+                         guarded_retry_m=args.guarded_retry)
     start = time.perf_counter()
     if args.report_only:
         results = load_sweep(config, args.work_dir)

@@ -156,11 +156,11 @@ def test_preshape_opens_to_grasp_width_plus_margin():
     assert gripper.opened_to is None
 
 
-def test_guarded_approach_needs_an_arm_that_offers_it_and_refuses_before_moving():
+def test_guarded_retry_needs_an_arm_that_offers_it_and_refuses_before_moving():
     arm = FakeArm()
     with pytest.raises(ValueError, match="move_until_contact"):
         execute_grasp(_rig(arm=arm), Grasp(_pose(R_DOWN, [0.4, 0.0, 0.1]), 0.04, 0.02),
-                      ExecuteConfig(guarded_approach_m=0.03))
+                      ExecuteConfig(guarded_retry_m=0.03))
     assert arm.targets == []  # nothing moved
     with pytest.raises(ValueError, match="guard_force_n"):
-        ExecuteConfig(guarded_approach_m=0.03, guard_force_n=0.0)
+        ExecuteConfig(guarded_retry_m=0.03, guard_force_n=0.0)

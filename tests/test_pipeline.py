@@ -98,6 +98,6 @@ def test_planner_options_parse_into_a_valid_pipeline_config_or_fail_naming_the_o
     with pytest.raises(ValueError, match="not among"):
         TrialsOptions(depths=("raw",), planner={"dfnet_weights": "x"})
     with pytest.raises(ValueError, match="sim backend"):
-        TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", guarded_approach_m=0.03)
-    with pytest.raises(ValueError, match="guarded_approach_m >= 0"):
-        TrialsOptions(depths=("raw",), guarded_approach_m=-0.01)
+        TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", guarded_retry_m=0.03)
+    with pytest.raises(ValueError, match="guarded_retry_m >= 0"):
+        TrialsOptions(depths=("raw",), guarded_retry_m=-0.01)

@@ -369,20 +369,20 @@ def test_wrist_camera_follows_tcp():
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-def test_guarded_approach_reaches_a_box_that_the_grasp_stops_short_of(engine):
+def test_guarded_retry_reaches_a_box_that_the_grasp_stops_short_of(engine):
     """A grasp planned 2.5 cm above the 40 mm box's top (a depth error towards the camera) closes on
-    air; approached guarded 6 cm past it, the pads stop on the table, back off, and grasp the box.
-    A grasp at the right depth still succeeds guarded."""
+    air; with a guarded retry of 6 cm it opens, descends until the pads touch the table, backs off and
+    grasps the box. A grasp at the right depth is executed as without the option."""
     from grasping.execute import ExecuteConfig
 
     short = Grasp(_pose(R_DOWN, [0, 0, 0.085]), 0.05, 0.02)
     plain = execute_grasp(_rig(engine, box_object())[0], short, ExecuteConfig(min_width_m=0.0))
-    assert plain.kind == "empty"
-    guarded = ExecuteConfig(min_width_m=0.0, guarded_approach_m=0.06)
+    assert plain.kind == "empty" and "retry" not in plain.details
+    retry = ExecuteConfig(min_width_m=0.0, guarded_retry_m=0.06)
     rig, world = _rig(engine, box_object())
-    out = execute_grasp(rig, short, guarded)
+    out = execute_grasp(rig, short, retry)
     assert out.success and out.object_id == 5, out
-    assert out.details["approach"].startswith("stopped at contact")
+    assert out.details["retry"].startswith("stopped at contact")
     assert world.object_pose(5)[2, 3] > 0.13
-    right = execute_grasp(_rig(engine, box_object())[0], Grasp(_pose(R_DOWN, [0, 0, 0.04]), 0.05, 0.02), guarded)
-    assert right.success, right
+    right = execute_grasp(_rig(engine, box_object())[0], Grasp(_pose(R_DOWN, [0, 0, 0.04]), 0.05, 0.02), retry)
+    assert right.success and "retry" not in right.details, right

@@ -30,7 +30,7 @@ def make_backend(name: str, config):
 
 def backend_from_options(name: str, *, real_config=None, execute: bool = False, num_objects=None,
                          object_names=None, drop_xyz=None, home_joints=None, T_world_tracker=None,
-                         guarded_approach_m=None, **sim_options):
+                         guarded_retry_m=None, **sim_options):
     """A backend from the env's plain options, and its camera image size (width, height).
 
     ``sim_options`` are :class:`envs.backends.sim.SimBackendConfig` fields; ``real_config`` (a
@@ -38,11 +38,11 @@ def backend_from_options(name: str, *, real_config=None, execute: bool = False, 
     the count the operator placed (default 8). ``drop_xyz`` (world, metres) overrides where
     grasped objects are released (both backends); ``home_joints`` (6,) and ``T_world_tracker``
     (4×4) override the real config file's ``cell`` (checked against its workspace).
-    ``guarded_approach_m`` (sim) sets ``ExecuteConfig.guarded_approach_m`` of the sim's execution.
+    ``guarded_retry_m`` (sim) sets ``ExecuteConfig.guarded_retry_m`` of the sim's execution.
     """
     if name == "real":
-        if guarded_approach_m is not None:
-            raise ValueError("guarded_approach_m needs the sim backend: the real arm offers no guarded move yet")
+        if guarded_retry_m is not None:
+            raise ValueError("guarded_retry_m needs the sim backend: the real arm offers no guarded move yet")
         from envs.backends.real import RealBackendConfig
 
         count = num_objects if isinstance(num_objects, int) else (num_objects or (8, 8))[-1]
@@ -64,7 +64,7 @@ def backend_from_options(name: str, *, real_config=None, execute: bool = False, 
         sim_options["drop_xyz"] = tuple(drop_xyz)
     config = SimBackendConfig(num_objects=num_objects, object_names=None if object_names is None else tuple(object_names),
                               **sim_options)
-    if guarded_approach_m is not None:
+    if guarded_retry_m is not None:
         config = dataclasses.replace(config, execute=dataclasses.replace(config.execute,
-                                                                          guarded_approach_m=guarded_approach_m))
+                                                                          guarded_retry_m=guarded_retry_m))
     return make_backend(name, config), tuple(config.image_size)
