@@ -13,7 +13,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # The data comes in parts (one generation each, another seed: new scenes of the training objects;
-# six parts of 48 samples since session 11, three before: the run had begun to overfit 144),
+# six parts of 48 samples since session 11, three before: 80 epochs had revisited the same 144),
 # since a finished generation cannot grow; the first part's test split is the run's test split.
 DATA=${STANDING_DATA:-data/standing-trials}
 RUN=${STANDING_RUN:-runs/standing}
