@@ -212,6 +212,11 @@ def workspace_mask(depth_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, 
     return inside.reshape(depth_m.shape) & (depth_m > 0)
 
 
+def contact_centres(grasps: GraspGroup) -> np.ndarray:
+    """(N, 3) each grasp's contact centre ``t + depth·x``, the TCP position, in the grasps' frame."""
+    return grasps.translations + grasps.depths[:, None] * grasps.rotations[:, :, 0]
+
+
 def turned_variants(grasps: GraspGroup, directions_cam: np.ndarray, min_tilt: float = 0.3) -> GraspGroup:
     """Each grasp turned about its closing (y) axis to approach as close to its direction as that axis
     allows; the contact centre ``t + depth·x`` is kept. Grasps whose closing axis is within
@@ -231,7 +236,7 @@ def turned_variants(grasps: GraspGroup, directions_cam: np.ndarray, min_tilt: fl
         return GraspGroup()
     x, y = x[keep] / norm[keep, None], y[keep]
     depth = grasps.depths[keep]
-    centre = grasps.translations[keep] + depth[:, None] * R[keep, :, 0]
+    centre = contact_centres(grasps)[keep]
     R_new = np.stack([x, y, np.cross(x, y)], axis=2)
     return GraspGroup.from_components(grasps.scores[keep], grasps.widths[keep], grasps.heights[keep], depth,
                                       R_new, centre - depth[:, None] * x, grasps.object_ids[keep])
@@ -244,14 +249,14 @@ def top_down_variants(grasps: GraspGroup, T_world_cam: np.ndarray, min_tilt: flo
 
 
 def contact_rays(grasps: GraspGroup) -> np.ndarray:
-    """(N, 3) unit camera rays through each grasp's contact centre ``t + depth·x`` (camera frame)."""
-    centre = grasps.translations + grasps.depths[:, None] * grasps.rotations[:, :, 0]
+    """(N, 3) unit camera rays through each grasp's contact centre (camera frame)."""
+    centre = contact_centres(grasps)
     return centre / np.linalg.norm(centre, axis=1, keepdims=True)
 
 
 def ray_variants(grasps: GraspGroup, min_tilt: float = 0.3) -> GraspGroup:
     """:func:`turned_variants` approaching along the camera ray through each contact centre."""
-    return turned_variants(grasps, contact_rays(grasps), min_tilt) if len(grasps) else GraspGroup()
+    return turned_variants(grasps, contact_rays(grasps), min_tilt)
 
 
 def ray_angles_deg(grasps: GraspGroup) -> np.ndarray:
@@ -272,7 +277,7 @@ def body_clear(grasps: GraspGroup, T_world_cam: np.ndarray, voxels_cam: np.ndarr
     T = np.asarray(T_world_cam, dtype=np.float64)
     T_cam_tcp = np.tile(np.eye(4), (len(grasps), 1, 1))
     T_cam_tcp[:, :3, :3] = grasps.rotations
-    T_cam_tcp[:, :3, 3] = grasps.translations + grasps.depths[:, None] * grasps.rotations[:, :, 0]
+    T_cam_tcp[:, :3, 3] = contact_centres(grasps)
     points = transform_points(T, np.asarray(voxels_cam, dtype=np.float64))
     counts, below = body_hits(points, T @ T_cam_tcp)
     return (counts <= max_points) & ~below
@@ -386,16 +391,18 @@ class GraspPipeline:
             grasps = self.planner(cloud, seed=seed, down_cam=down_cam)
         else:
             grasps = self.planner(cloud, seed=seed)
-        turns = [top_down_variants] if cfg.top_down_variants else []
-        if cfg.ray_approach_max_deg is not None:
-            turns.append(lambda g, T: ray_variants(g))
-        if turns and len(grasps):
+        variants = []
+        if cfg.top_down_variants and len(grasps):
+            variants.append(top_down_variants(grasps, frame.T_world_cam))
+        if cfg.ray_approach_max_deg is not None and len(grasps):
+            variants.append(ray_variants(grasps))
+        if variants:  # sorted even when every variant is empty, as before the ray option
             from grasping.grasp_collision import ModelFreeCollisionDetector
 
-            variants = [v for v in (turn(grasps, frame.T_world_cam) for turn in turns) if len(v)]
-            collisions = ModelFreeCollisionDetector(cloud, 0.01) if variants else None
-            for turned in variants:
-                grasps = grasps + collisions.filter(turned)
+            turned = [v for v in variants if len(v)]
+            collisions = ModelFreeCollisionDetector(cloud, 0.01) if turned else None
+            for v in turned:
+                grasps = grasps + collisions.filter(v)
             grasps = grasps.sort_by_score()
         return grasps
 

@@ -6,6 +6,8 @@ the env and ``scripts/grasp_trials.py`` see nothing else.
 
 from __future__ import annotations
 
+import dataclasses
+
 BACKENDS = ("sim", "real")
 
 #: The simulated cell camera's image (width, height), 16:9 like TransCG's 1280×720. At the 0.70 m
@@ -56,8 +58,6 @@ def backend_from_options(name: str, *, real_config=None, execute: bool = False, 
         raise ValueError("execute applies to backend='real' only")
     if home_joints is not None or T_world_tracker is not None:
         raise ValueError("home_joints and T_world_tracker apply to backend='real' only")
-    import dataclasses
-
     from envs.backends.sim import SimBackendConfig
 
     if drop_xyz is not None:
