@@ -197,8 +197,10 @@ def test_user_mesh_coacd_parts_are_cached(tmp_path):
     assert len(parts) > 2 and len(list(cache.glob("coacd_*.npz"))) == 1
     assert not any(p.contains([[0.0, 0.0, 0.04]])[0] for p in parts)  # the hole stays free
     from sim.objects.collision_shapes import coacd_parts
-    again = coacd_parts(spec.mesh(), cache_dir=cache, max_convex_hull=32)
+    from sim.objects.user_mesh import COACD_OPTIONS
+    again = coacd_parts(spec.mesh(), cache_dir=cache, **COACD_OPTIONS)  # the same key: read from the cache
     assert [p.vertices.tobytes() for p in again] == [p.vertices.tobytes() for p in parts]
+    assert len(list(cache.glob("coacd_*.npz"))) == 1
 
 
 def pybullet_folder(out: Path) -> Path:
