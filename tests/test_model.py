@@ -290,6 +290,24 @@ def test_huber_depth_loss_is_the_mse_below_delta_and_linear_beyond():
         LossConfig(depth_norm="huber", huber_delta=0.0)
 
 
+def test_front_weight_charges_errors_towards_the_camera_more_and_moves_the_best_guess_behind():
+    """Under L1 with front weight w the best constant guess is the w/(1+w) quantile of the truth
+    (a pinball loss): half the pixels' truth 0.2 m deeper than the others', w = 3 puts the best
+    shift at the deeper half, where the symmetric loss is indifferent between the two."""
+    batch = _batch()
+    front = DFNetLoss(LossConfig(beta=0.0, depth_norm="l1", front_weight=3.0))
+    truth = batch["depth_gt"]
+    assert front(truth - 0.1, batch)[1]["loss_depth"] == pytest.approx(0.3, rel=1e-4)  # in front: ×3
+    assert front(truth + 0.1, batch)[1]["loss_depth"] == pytest.approx(0.1, rel=1e-4)  # behind: ×1
+    deeper = truth.clone()
+    deeper[:, : deeper.shape[1] // 2] += 0.2
+    batch = dict(batch, depth_gt=deeper)
+    shifts = torch.linspace(-0.05, 0.25, 31)
+    best = shifts[int(torch.stack([front(truth + s, batch)[0] for s in shifts]).argmin())].item()
+    assert best == pytest.approx(0.2, abs=0.011)
+    with pytest.raises(ValueError, match="front_weight"):
+        LossConfig(front_weight=0.0)
+
 def test_mask_weight_weights_the_transparent_pixels():
     """A quarter of the pixels transparent and 0.1 m off, the rest exact: the plain mean is
     0.01/4 m²; with weight 3 the glass has 3·0.25 of 1.5 of the weight, so 0.005 m²."""

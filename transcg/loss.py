@@ -35,16 +35,20 @@ DEPTH_NORMS = ("mse", "l1", "huber")
 
 
 def depth_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor, norm: str = "mse",
-               weight: torch.Tensor | None = None, huber_delta: float = 0.05) -> torch.Tensor:
+               weight: torch.Tensor | None = None, huber_delta: float = 0.05,
+               front_weight: float = 1.0) -> torch.Tensor:
     """L_d: masked MSE (m²); ``norm="l1"``: the masked mean absolute error (m); ``norm="huber"``:
     e² where |e| ≤ ``huber_delta`` (m), 2·δ·|e| − δ² beyond (twice torch's Huber, so it equals the
     MSE on small errors and the same learning rate suits both).
-    pred, gt (B, H, W) metres; mask (B, H, W) bool; weight (B, H, W) per-pixel weights or None."""
+    pred, gt (B, H, W) metres; mask (B, H, W) bool; weight (B, H, W) per-pixel weights or None;
+    ``front_weight`` multiplies the error of pixels predicted in front of the truth (pred < gt)."""
     if norm == "huber":
         per_pixel = 2.0 * torch.nn.functional.huber_loss(pred, gt, reduction="none", delta=huber_delta)
     else:
         diff = pred - gt
         per_pixel = diff ** 2 if norm == "mse" else diff.abs()
+    if front_weight != 1.0:
+        per_pixel = per_pixel * torch.where(pred < gt, front_weight, 1.0).to(per_pixel.dtype)
     return _masked_image_mean(per_pixel, mask, weight)
 
 
@@ -94,6 +98,12 @@ class LossConfig:
     #: the gate opens; the height target without a gate placed the glass best of all in 60 steps
     #: (docs/dfnet.md#gated-height-dfnet), and this term gives the gated one that gradient.
     prediction_weight: float = 0.0
+    #: Weight of a depth error *in front of* the truth (towards the camera) against one behind's 1,
+    #: in both depth terms. A point in front of every real surface is a phantom the planner grasps
+    #: at nothing; one behind is a surface grasped a little deeper. In the degraded-oracle sweep
+    #: (docs/completion_sweep.md) phantoms on 9 % of the cloud already cost the 80.4 % success
+    #: rate, and a 4 cm bias towards the camera grasped 0 of 34; the paper's loss is symmetric (1).
+    front_weight: float = 1.0
 
     def __post_init__(self):
         if not self.beta >= 0:
@@ -108,6 +118,8 @@ class LossConfig:
             raise ValueError(f"LossConfig.mask_bce_weight must be >= 0, got {self.mask_bce_weight}")
         if not self.prediction_weight >= 0:
             raise ValueError(f"LossConfig.prediction_weight must be >= 0, got {self.prediction_weight}")
+        if not self.front_weight > 0:
+            raise ValueError(f"LossConfig.front_weight must be > 0, got {self.front_weight}")
 
 
 class DFNetLoss(torch.nn.Module):
@@ -134,7 +146,8 @@ class DFNetLoss(torch.nn.Module):
         weight = None
         if self.config.mask_weight != 1.0:
             weight = 1.0 + (self.config.mask_weight - 1.0) * batch["depth_gt_mask"].to(pred.dtype)
-        l_d = depth_loss(pred, gt, mask, self.config.depth_norm, weight, self.config.huber_delta)
+        l_d = depth_loss(pred, gt, mask, self.config.depth_norm, weight, self.config.huber_delta,
+                         self.config.front_weight)
         if self.config.beta > 0:
             l_s = normal_loss(pred, gt, mask, batch["fx"], batch["fy"], batch["cx"], batch["cy"])
         else:
@@ -147,7 +160,8 @@ class DFNetLoss(torch.nn.Module):
             parts["loss_mask"] = l_m.item()
         if ungated is not None and self.config.prediction_weight > 0:
             glass = mask & batch["depth_gt_mask"].bool()
-            l_p = depth_loss(ungated, gt, glass, self.config.depth_norm, None, self.config.huber_delta)
+            l_p = depth_loss(ungated, gt, glass, self.config.depth_norm, None, self.config.huber_delta,
+                             self.config.front_weight)
             loss = loss + self.config.prediction_weight * l_p
             parts["loss_prediction"] = l_p.item()
         return loss, {"loss": loss.item(), **parts}

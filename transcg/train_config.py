@@ -80,6 +80,8 @@ class TrainConfig:
     mask_bce_weight: float = 0.0
     #: Weight of the ungated prediction's depth term on the glass (``LossConfig.prediction_weight``).
     prediction_weight: float = 0.0
+    #: Weight of depth errors in front of the truth against those behind (``LossConfig.front_weight``).
+    front_weight: float = 1.0
     #: Share of the training crops centred on a transparent pixel (``crop_size`` only).
     mask_crop_prob: float = MASK_CROP_PROB
     #: Full-size training frames (spread evenly over the training set) that BatchNorm's running
@@ -123,7 +125,7 @@ class TrainConfig:
         """The loss settings of this run."""
         return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight,
                           huber_delta=self.huber_delta, mask_bce_weight=self.mask_bce_weight,
-                          prediction_weight=self.prediction_weight)
+                          prediction_weight=self.prediction_weight, front_weight=self.front_weight)
 
     def variant_config(self) -> GatedHeightConfig | None:
         """The variant network's config (``model``'s size unless ``variant`` sets it), or None for DFNet."""
