@@ -24,7 +24,7 @@ import numpy as np
 from envs.run_trials import TrialsOptions, run_trials
 from grasping.depth_sources import spec_uses_sensor
 from grasping.pipeline import GraspPipeline, MissingWeightsError, PipelineConfig
-from grasping.trials import PAPER_SUCCESS_FOOTNOTE, ExperimentRecord, paper_success_cell, total, write_json
+from grasping.trials import PAPER_SUCCESS_FOOTNOTE, ExperimentRecord, paper_success_cell, phantom_cell, total, write_json
 from transcg.io import atomic_write_bytes, atomic_write_text
 
 PAPER_DEPTHS = ("raw", "inpaint", "dfnet", "gt")
@@ -137,7 +137,7 @@ def markdown_table(rows: list[PaperRow], paper_note: bool = True) -> str:
         c = r.totals
         lines.append(f"| {r.depth} | {r.engine} | {r.camera} | {c['num_objects']} | {c['num_attempts']} | "
                      f"{paper_success_cell(c, _pct, '–¹')} | {_pct(c['success_rate'])}{_ci(c['success_ci95'])} | "
-                     f"{_pct(c['completion_rate'])}{_ci(c['completion_ci95'])} | {_pct(c.get('phantom_fraction'))} | "
+                     f"{_pct(c['completion_rate'])}{_ci(c['completion_ci95'])} | {phantom_cell(c, _pct)} | "
                      f"{r.wall_s / 60:.1f} min |")
     if paper_note:
         lines.append("| *paper, DFNet (real UR5)* | – | D435 | 37 | 46 | 80.4 % | 80.4 % [67, 89] | 100.0 % [91, 100] "
@@ -149,7 +149,8 @@ def markdown_table(rows: list[PaperRow], paper_note: bool = True) -> str:
 TABLE_FOOTNOTES = (f"¹ {PAPER_SUCCESS_FOOTNOTE[0].upper()}{PAPER_SUCCESS_FOOTNOTE[1:]}; success (successes / "
                    f"attempts) is the column that is always defined.  \n"
                    f"² Phantoms: share of the planner's cloud lying more than 3 cm in front of the true surface at "
-                   f"its pixel, mean over the attempts (simulation only).")
+                   f"its pixel, mean over the attempts (simulation only); in brackets the part of it off the "
+                   f"transparent mask, where the sensor saw the true surface and the completion invented one.")
 
 
 def bar_chart_png(rows: list[PaperRow], path, title: str = "Table V, simulated") -> Path:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grasping.trials import PAPER_SUCCESS_FOOTNOTE, paper_success_cell
+from grasping.trials import PAPER_SUCCESS_FOOTNOTE, paper_success_cell, phantom_cell
 from transcg.io import atomic_write_json, atomic_write_png, atomic_write_text
 
 #: The paper's success rate on the real robot (TransCG Table V, DFNet: 37 / 46).
@@ -116,9 +116,10 @@ def markdown_table(results) -> str:
         lines.append(f"| {spec} | {p.kind} | {_level(p)} | {r.camera} | {len(r.experiments)} | {c['num_objects']} "
                      f"| {c['num_attempts']} | {_pct(c['success_rate'])}{_ci(c['success_ci95'])} "
                      f"| {_pct(c['completion_rate'])}{_ci(c['completion_ci95'])} | {paper_success_cell(c, _pct, '–¹')} "
-                     f"| {_num(c.get('glass_rmse_m'))} | {_pct(c.get('phantom_fraction'))} | {r.wall_s / 60:.1f} min |")
+                     f"| {_num(c.get('glass_rmse_m'))} | {phantom_cell(c, _pct)} | {r.wall_s / 60:.1f} min |")
     lines += ["", f"¹ {PAPER_SUCCESS_FOOTNOTE[0].upper()}{PAPER_SUCCESS_FOOTNOTE[1:]}.  ",
-              "² Share of the planner's cloud more than 3 cm in front of the true surface, mean over the attempts."]
+              "² Share of the planner's cloud more than 3 cm in front of the true surface, mean over the attempts; in "
+              "brackets the part of it off the transparent mask (invented where the sensor saw the true surface)."]
     if not all(r.complete for r in results):
         lines[-1] += "  \n³ The sweep was stopped before this point reached its attempts: its figures are those so far."
     return "\n".join(lines)

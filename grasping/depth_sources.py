@@ -196,19 +196,28 @@ class FrameDepth:
 
 
 def cloud_phantom_fraction(depth_m: np.ndarray, depth_gt: np.ndarray, index: np.ndarray,
-                           margin_m: float = PHANTOM_MARGIN_M) -> float | None:
+                           margin_m: float = PHANTOM_MARGIN_M, region: np.ndarray | None = None) -> float | None:
     """Share of a cloud's points lying more than ``margin_m`` in front of the true surface.
 
     Args:
         depth_m: H×W the depth the cloud was made from; depth_gt: H×W the exact depth (metres).
         index: (N,) flat pixel index of each cloud point (``depth_to_cloud(..., return_indices=True)``).
+        region: H×W bool, or None: count only the phantoms on these pixels (still over the whole
+            cloud), e.g. off the transparent mask, where the sensor saw the true surface and a
+            phantom is geometry the completion invented; the shares of a region and of its
+            complement add up to the share of all.
     Returns:
         the fraction over the points whose pixel has a true surface, ``None`` when there is none.
     """
     d = np.asarray(depth_m, dtype=np.float64).reshape(-1)[index]
     g = np.asarray(depth_gt, dtype=np.float64).reshape(-1)[index]
     seen = g > 0
-    return float(np.mean(d[seen] < g[seen] - margin_m)) if seen.any() else None
+    if not seen.any():
+        return None
+    phantom = d < g - margin_m
+    if region is not None:
+        phantom &= np.asarray(region, dtype=bool).reshape(-1)[index]
+    return float(np.mean(phantom[seen]))
 
 
 def glass_rmse(depth_m: np.ndarray, depth_gt: np.ndarray, mask: np.ndarray) -> float | None:

@@ -386,6 +386,9 @@ class GraspPipeline:
         self.last["cloud"] = cloud
         if "depth_gt" in frame.extras:
             self.last["phantom_fraction"] = cloud_phantom_fraction(depth, frame.extras["depth_gt"], index)
+            if "mask" in frame.extras:
+                self.last["phantom_off_glass"] = cloud_phantom_fraction(
+                    depth, frame.extras["depth_gt"], index, region=np.asarray(frame.extras["mask"]) == 0)
         if cfg.detector == "analytic":  # also try straight-down approaches (rims, necks)
             down_cam = np.asarray(frame.T_world_cam, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, -1.0])
             grasps = self.planner(cloud, seed=seed, down_cam=down_cam)

@@ -13,7 +13,9 @@ all the paper's experiments); successful attempts / attempts stays meaningful wh
 left over (objects / attempts exceeds 100 % when an experiment ends early), so the tables print
 the paper's ratio only where completion is 100 % (a dash with a footnote elsewhere; the JSON keeps
 the ratio). In simulation every attempt also records the share of the planner's cloud lying more
-than 3 cm in front of the true surface (``phantom_fraction``) and the glass RMSE of its depth.
+than 3 cm in front of the true surface (``phantom_fraction``), the part of that share off the
+transparent mask (``phantom_off_glass``: geometry invented where the sensor saw the true surface;
+the rest is glass placed too near) and the glass RMSE of its depth.
 Our success and the completion rate are binomial proportions and come with Wilson 95 % score
 intervals (:func:`wilson_interval`); the paper's ratio is not a proportion and has none.
 
@@ -179,6 +181,7 @@ class AttemptRecord:
     bodies: str = ""  # every "link <-> body" the robot touched, ";"-separated, strongest first
     # simulation only (None on the real robot): the planner's depth against the exact depth
     phantom_fraction: float | None = None  # share of the planner's cloud > 3 cm in front of the true surface
+    phantom_off_glass: float | None = None  # the part of phantom_fraction off the transparent mask
     glass_rmse_m: float | None = None  # RMSE of the planner's depth on the transparent mask, metres
     error: str = ""  # a plugin_error attempt: what the plug-in did (transcg.plugins.PluginFailure)
 
@@ -266,11 +269,11 @@ def total(experiments: Iterable[ExperimentRecord]) -> dict:
 
 
 def depth_figures(attempts: Iterable[AttemptRecord]) -> dict:
-    """Mean ``phantom_fraction`` and ``glass_rmse_m`` over the attempts that have them (each
-    ``None`` when none has: the real robot has no ground truth)."""
+    """Mean ``phantom_fraction``, ``phantom_off_glass`` and ``glass_rmse_m`` over the attempts
+    that have them (each ``None`` when none has: the real robot has no ground truth)."""
     attempts = list(attempts)
     out = {}
-    for key in ("phantom_fraction", "glass_rmse_m"):
+    for key in ("phantom_fraction", "phantom_off_glass", "glass_rmse_m"):
         values = [getattr(a, key) for a in attempts if getattr(a, key) is not None]
         out[key] = float(np.mean(values)) if values else None
     return out
@@ -287,8 +290,8 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
         table: the table (its objects already placed).
         policy: ``frame -> Grasp`` in the world frame, or ``None`` if it finds no grasp (the
             experiment then ends with ``"no_grasp"``). A policy with a ``last`` dict (as
-            ``grasping.pipeline.GraspPipeline``) that holds ``phantom_fraction`` or
-            ``glass_rmse_m`` has them recorded with the attempt.
+            ``grasping.pipeline.GraspPipeline``) that holds ``phantom_fraction``,
+            ``phantom_off_glass`` or ``glass_rmse_m`` has them recorded with the attempt.
         index, seed: recorded with the experiment.
         on_attempt: called after each attempt (progress bars, image strips).
         on_plan: called with the frame and the policy's grasp (or ``None``) before the grasp is
@@ -339,7 +342,8 @@ def _record(index: int, attempt: int, result: AttemptResult, grasp: Grasp, elaps
                          result.removed, str(d.get("stage", "")), grasp.score, grasp.width_m,
                          tuple(float(v) for v in grasp.row()), elapsed_s, str(d.get("collision") or ""),
                          float(d.get("peak_force_n", 0.0)), ";".join(d.get("contacts", ())),
-                         _optional_float(facts.get("phantom_fraction")), _optional_float(facts.get("glass_rmse_m")))
+                         _optional_float(facts.get("phantom_fraction")), _optional_float(facts.get("phantom_off_glass")),
+                         _optional_float(facts.get("glass_rmse_m")))
 
 
 def _optional_float(value) -> float | None:
@@ -380,7 +384,15 @@ def table_v_rows(experiments: Iterable[ExperimentRecord]) -> list[tuple[str, ...
     rows = [(str(e.index + 1), e.counts, e.end_reason) for e in exps] + [("total", total(exps), "")]
     return [(name, str(c["num_objects"]), str(c["num_attempts"]), paper_success_cell(c, _pct, "-*"),
              _pct(c["success_rate"]) + _ci(c["success_ci95"]), _pct(c["completion_rate"]) + _ci(c["completion_ci95"]),
-             _pct(c.get("phantom_fraction")), str(c["num_grasped"]), end) for name, c, end in rows]
+             phantom_cell(c), str(c["num_grasped"]), end) for name, c, end in rows]
+
+
+def phantom_cell(c: dict, pct=None) -> str:
+    """``"26.5 % (9.6 %)"`` (``pct`` formats a share): the phantom share of the counts ``c`` and,
+    in brackets, its part off the glass (a JSON written before that figure: the share alone)."""
+    pct = pct or _pct
+    off = c.get("phantom_off_glass")
+    return pct(c.get("phantom_fraction")) + ("" if off is None else f" ({pct(off)})")
 
 
 def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> str:
@@ -393,7 +405,7 @@ def format_table_v(experiments: Iterable[ExperimentRecord], title: str = "") -> 
     lines += [line(TABLE_V_HEADER), "-" * len(line(TABLE_V_HEADER))] + [line(r) for r in rows]
     lines.append("success = successful attempts / attempts (always defined); completion = grasped objects / "
                  "objects; [95% CI] = Wilson score interval; phantoms = share of the planner's cloud more than 3 cm "
-                 "in front of the true surface (simulation only)")
+                 "in front of the true surface (in brackets: the part off the transparent mask; simulation only)")
     lines.append(f"* {PAPER_SUCCESS_FOOTNOTE}")
     return "\n".join(lines)
 
@@ -418,7 +430,7 @@ def write_json(path, runs: dict[str, list[ExperimentRecord]], config: dict) -> N
 
 CSV_FIELDS = ("run", "experiment", "seed", "attempt", "success", "kind", "stage", "target", "removed",
               "score", "width_m", "elapsed_s", "contact", "peak_force_n", "bodies", "phantom_fraction",
-              "glass_rmse_m", "error")
+              "phantom_off_glass", "glass_rmse_m", "error")
 
 
 def _opt(value) -> str:
@@ -440,6 +452,7 @@ def write_csv(path, runs: dict[str, list[ExperimentRecord]]) -> None:
                                  "score": f"{a.score:.6g}", "width_m": f"{a.width_m:.6g}",
                                  "elapsed_s": f"{a.elapsed_s:.3f}", "contact": a.contact,
                                  "peak_force_n": f"{a.peak_force_n:.1f}", "bodies": a.bodies,
-                                 "phantom_fraction": _opt(a.phantom_fraction), "glass_rmse_m": _opt(a.glass_rmse_m),
+                                 "phantom_fraction": _opt(a.phantom_fraction),
+                                 "phantom_off_glass": _opt(a.phantom_off_glass), "glass_rmse_m": _opt(a.glass_rmse_m),
                                  "error": a.error})
     atomic_write_bytes(path, buf.getvalue().encode())

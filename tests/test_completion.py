@@ -212,6 +212,11 @@ def test_phantom_fraction_and_glass_rmse_of_known_depth():
     index = np.arange(H * W)
     assert cloud_phantom_fraction(depth, gt, index) == pytest.approx(10 / H)
     assert cloud_phantom_fraction(depth, np.zeros_like(gt), index) is None
+    # the phantoms of a region and of the rest add up to all; counted over the whole cloud
+    upper = np.zeros((H, W), dtype=bool)
+    upper[:5] = True
+    assert cloud_phantom_fraction(depth, gt, index, region=upper) == pytest.approx(5 / H)
+    assert cloud_phantom_fraction(depth, gt, index, region=~upper) == pytest.approx(5 / H)
     holes = gt.copy()
     holes[m] = 0.0
     holes[30:60, 40:120] = 0.7  # half the mask right, half missing (counts as 0 m)
@@ -244,7 +249,7 @@ def test_attempts_record_the_pipelines_phantom_share_and_glass_rmse(tmp_path):
             return AttemptResult(GraspOutcome(True, "success", {}), 1, 1)
 
     class Policy:
-        last = {"phantom_fraction": 0.25, "glass_rmse_m": 0.031}
+        last = {"phantom_fraction": 0.25, "phantom_off_glass": 0.1, "glass_rmse_m": 0.031}
 
         def __call__(self, frame):
             return row
@@ -254,11 +259,12 @@ def test_attempts_record_the_pipelines_phantom_share_and_glass_rmse(tmp_path):
     exp = run_experiment(table, Policy())
     assert (exp.attempts[0].phantom_fraction, exp.attempts[0].glass_rmse_m) == (0.25, 0.031)
     assert exp.counts["phantom_fraction"] == 0.25 and exp.counts["glass_rmse_m"] == 0.031
+    assert exp.attempts[0].phantom_off_glass == exp.counts["phantom_off_glass"] == 0.1
     write_json(tmp_path / "r.json", {"gt": [exp]}, {})
     data = json.loads((tmp_path / "r.json").read_text())
     assert data["total"]["phantom_fraction"] == 0.25 and data["experiments"][0]["attempt_list"][0]["glass_rmse_m"] == 0.031
     assert experiment_from_dict(data["experiments"][0]) == exp  # a resumed run reads it back whole
     write_csv(tmp_path / "r.csv", {"gt": [exp]})
     (line,) = csv.DictReader((tmp_path / "r.csv").open())
-    assert line["phantom_fraction"] == "0.25" and line["glass_rmse_m"] == "0.031"
-    assert "25.0 %" in format_table_v([exp])
+    assert line["phantom_fraction"] == "0.25" and line["glass_rmse_m"] == "0.031" and line["phantom_off_glass"] == "0.1"
+    assert "25.0 % (10.0 %)" in format_table_v([exp])

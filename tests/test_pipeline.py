@@ -101,3 +101,36 @@ def test_planner_options_parse_into_a_valid_pipeline_config_or_fail_naming_the_o
         TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", guarded_retry_m=0.03)
     with pytest.raises(ValueError, match="guarded_retry_m >= 0"):
         TrialsOptions(depths=("raw",), guarded_retry_m=-0.01)
+
+
+def _top_down_frame():
+    """A 5 cm box (the "glass" mask) on a table 0.7 m below a camera looking straight down."""
+    from grasping.device_protocols import Frame
+
+    h, w = 96, 128
+    K = np.array([[100.0, 0.0, w / 2], [0.0, 100.0, h / 2], [0.0, 0.0, 1.0]])
+    T_world_cam = np.eye(4)
+    T_world_cam[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_world_cam[2, 3] = 0.7
+    gt = np.full((h, w), 0.7, np.float32)
+    mask = np.zeros((h, w), np.uint8)
+    mask[38:58, 54:74] = 1
+    gt[mask > 0] = 0.65
+    raw = np.where(mask > 0, 0.7, gt).astype(np.float32)  # the sensor sees the table through the box
+    return Frame(np.zeros((h, w, 3), np.uint8), raw, K, T_world_cam, extras={"depth_gt": gt, "mask": mask})
+
+
+@pytest.mark.parametrize("depth, where", [("gt", "nowhere"), ("degraded:phantom=0.3", "off the glass"),
+                                          ("degraded:bias=0.05", "on the glass")])
+def test_the_pipeline_splits_the_clouds_phantoms_off_the_glass(depth, where):
+    from grasping.pipeline import GraspPipeline
+
+    pipeline = GraspPipeline(PipelineConfig(depth=depth))
+    pipeline.grasps(_top_down_frame())
+    total, off = pipeline.last["phantom_fraction"], pipeline.last["phantom_off_glass"]
+    if where == "nowhere":
+        assert total == off == 0.0
+    elif where == "off the glass":  # phantoms placed off the mask: every one of them is invented
+        assert total > 0.2 and off == pytest.approx(total)
+    else:  # the box 5 cm towards the camera: phantoms on the glass only
+        assert total > 0.5 and off == 0.0
