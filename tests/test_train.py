@@ -415,3 +415,12 @@ def test_recalibrate_script_changes_only_the_batchnorm_statistics(tiny_root, tmp
     assert changed and all(k.endswith(("running_mean", "running_var", "num_batches_tracked")) for k in changed)
     meta = json.loads(out.with_suffix(".json").read_text())["metadata"]
     assert meta["bn_recalibration"]["frames"] == 3 and meta["epoch"] == 0  # the source's metadata kept
+
+
+def test_the_standing_jobs_config_is_a_valid_train_config():
+    """scripts/standing_job.json is read only by a detached background job: a key that TrainConfig
+    does not know, or a value it refuses, would otherwise surface hours later in runs/standing/job.log."""
+    values = json.loads((Path(__file__).parents[1] / "scripts" / "standing_job.json").read_text())
+    config = TrainConfig.from_dict({**values, "data_root": "data/standing-trials", "out_dir": "runs/standing"})
+    assert config.variant_config().gate and config.needs_plane()
+    assert config.loss_config().front_weight == values.get("front_weight", 1.0)
