@@ -23,13 +23,12 @@ import numpy as np
 from grasping.degraded import DegradedDepth, is_degraded_spec, parse_degraded
 from grasping.device_protocols import Frame
 from transcg.completion import GroundTruth, needs_ground_truth, run_completion
+from transcg.phantoms import PHANTOM_MARGIN_M
 from transcg.plugins import is_plugin_spec, load_plugin
 
 #: The named depth sources (a degraded oracle is a spec, see the module docstring).
 DEPTH_SOURCES = ("raw", "dfnet", "gt", "inpaint")
 INPAINT_UNITS_PER_M = 4000.0  # inpainting works on uint16 depth in 0.25 mm steps (up to 16 m)
-#: A cloud point more than this in front of the true surface at its pixel is a phantom (metres).
-PHANTOM_MARGIN_M = 0.03
 
 
 class MissingWeightsError(FileNotFoundError):

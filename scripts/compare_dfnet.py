@@ -4,13 +4,16 @@ image, and where the completion is worse than raw (docs/dfnet.md#gated-height-df
 
     python scripts/compare_dfnet.py --data-root data/cmp-trials --split val \\
         --weights runs/cmp-a/best.safetensors runs/cmp-c/best.safetensors
+    python scripts/compare_dfnet.py --data-root data/standing-trials \\
+        --extra-data-roots data/standing-trials-s1{2,3,4,5,6} --weights runs/standing/best.safetensors
 
 Per set of weights (fp32 eager, intrinsics of each frame passed to a GatedHeightDFNet), on every
 frame of the split at the working size: glass RMSE / MAE (transparent mask ∩ valid ground truth, per
 image then averaged, as Table II), whole-image RMSE (every valid ground-truth pixel), and "worse
 than raw": the share of pixels where raw depth was valid and the completion's error exceeds raw's
-by more than ``--margin`` (1 cm), over the whole image and off the glass. One row per weights file,
-the raw sensor's first; the last line is JSON.
+by more than ``--margin`` (1 cm), over the whole image and off the glass; and phantoms (more than
+3 cm in front of the truth, :mod:`transcg.phantoms`) as a share of the glass, of an 8 px ring
+around it and of the rest. One row per weights file, the raw sensor's first; the last line is JSON.
 """
 
 import argparse
@@ -22,22 +25,25 @@ import torch
 
 from transcg.cli import cli_errors
 from transcg.metrics import MetricAccumulator
+from transcg.phantoms import REGIONS, phantom_counts
 from transcg.weights_io import load_dfnet
 from transcg.train import model_inputs
 from transcg.training_data import TransCGDataset
 
 
 def _frames(args):
-    ds = TransCGDataset(args.data_root, split=args.split, cameras=tuple(args.cameras), augment=False,
-                        val_fraction=args.val_fraction, loss_region="all",
-                        with_plane=False)
-    n = len(ds) if args.max_samples is None else min(len(ds), args.max_samples)
-    return [ds[i] for i in range(n)]
+    frames = []
+    for root in (args.data_root, *args.extra_data_roots):
+        ds = TransCGDataset(root, split=args.split, cameras=tuple(args.cameras), augment=False,
+                            val_fraction=args.val_fraction, loss_region="all", with_plane=False)
+        frames += [ds[i] for i in range(len(ds))]
+    return frames if args.max_samples is None else frames[:args.max_samples]
 
 
 def _score(predict, frames, margin: float) -> dict:
     glass, whole = MetricAccumulator(), MetricAccumulator()
     worse, worse_off, counted, counted_off = 0, 0, 0, 0
+    phantoms = {region: [0, 0] for region in REGIONS}
     for f in frames:
         pred = predict(f)
         gt, raw, mask, valid = f["depth_gt"], f["depth"], f["depth_gt_mask"], f["zero_mask"]
@@ -47,9 +53,13 @@ def _score(predict, frames, margin: float) -> dict:
         bad = both & ((pred - gt).abs() > (raw - gt).abs() + margin)
         worse, counted = worse + int(bad.sum()), counted + int(both.sum())
         worse_off, counted_off = worse_off + int((bad & ~mask).sum()), counted_off + int((both & ~mask).sum())
+        for region, (n, of) in phantom_counts(pred.numpy(), gt.numpy(), mask.numpy(), valid.numpy()).items():
+            phantoms[region][0] += n
+            phantoms[region][1] += of
     g, w = glass.compute(), whole.compute()
     return {"glass_rmse": g["rmse"], "glass_mae": g["mae"], "whole_rmse": w["rmse"], "whole_mae": w["mae"],
             "worse_than_raw": worse / max(counted, 1), "worse_than_raw_off_glass": worse_off / max(counted_off, 1),
+            **{f"phantoms_{region}": n / max(of, 1) for region, (n, of) in phantoms.items()},
             "frames": len(frames)}
 
 
@@ -68,6 +78,8 @@ def _predictor(path: Path):
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data-root", required=True)
+    p.add_argument("--extra-data-roots", nargs="*", default=[],
+                   help="more datasets whose frames of the same split are scored too (as train_dfnet.py's)")
     p.add_argument("--weights", type=Path, nargs="+", required=True)
     p.add_argument("--split", default="val", choices=("train", "val", "test"))
     p.add_argument("--val-fraction", type=float, default=0.1)
@@ -82,10 +94,12 @@ def main(argv=None) -> None:
     rows = {"raw": _score(lambda f: f["depth"], frames, args.margin)}
     for path in args.weights:
         rows[str(path)] = _score(_predictor(path), frames, args.margin)
-    print(f"{'depth':<48} {'glass RMSE':>10} {'glass MAE':>9} {'whole RMSE':>10} {'worse>raw':>9} {'off glass':>9}")
+    print(f"{'depth':<48} {'glass RMSE':>10} {'glass MAE':>9} {'whole RMSE':>10} {'worse>raw':>9} {'off glass':>9}"
+          f" | phantoms: {'glass':>6} {'ring':>6} {'else':>6}")
     for name, r in rows.items():
         print(f"{name[-48:]:<48} {r['glass_rmse']:>10.4f} {r['glass_mae']:>9.4f} {r['whole_rmse']:>10.4f} "
-              f"{100 * r['worse_than_raw']:>8.2f}% {100 * r['worse_than_raw_off_glass']:>8.2f}%")
+              f"{100 * r['worse_than_raw']:>8.2f}% {100 * r['worse_than_raw_off_glass']:>8.2f}% |          "
+              + " ".join(f"{100 * r[f'phantoms_{region}']:>5.1f}%" for region in REGIONS))
     print(json.dumps({"data_root": args.data_root, "split": args.split, "rows": rows},
                      default=lambda v: float(v) if isinstance(v, np.floating) else str(v)))
 

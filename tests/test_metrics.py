@@ -58,3 +58,31 @@ def test_all_empty_gives_nan_and_shapes_checked():
     assert m["num_images"] == 0 and all(math.isnan(m[n]) for n in METRIC_NAMES)
     with pytest.raises(ValueError, match="must match"):
         per_image_metrics(PRED, GT[:1], np.ones_like(GT, dtype=bool))
+
+
+def test_phantom_counts_split_the_image_into_glass_ring_and_the_rest():
+    from transcg.phantoms import phantom_counts
+
+    gt = np.full((40, 60), 0.7)
+    mask = np.zeros((40, 60), bool)
+    mask[10:20, 20:30] = True  # 100 glass pixels
+    depth = gt.copy()
+    depth[10:15, 20:30] = 0.65  # half the glass 5 cm in front: phantoms
+    depth[15:20, 20:30] = 0.68  # the other half 2 cm in front: within the margin
+    depth[10:20, 31] = 0.6  # a column 2 px right of the glass, in the 8 px ring
+    depth[35:40, 0:4] = 0.5  # a far corner
+    depth[0, 0] = 0.0  # a hole is never a phantom
+    counts = phantom_counts(depth, gt, mask)
+    # the ring: every pixel within 8 steps (4-connected) of the square, 100 + 2·8·20 + 2·8·7 = 532, less the square
+    assert counts["glass"] == (50, 100)
+    assert counts["ring"] == (10, 432)
+    assert counts["elsewhere"] == (20, 40 * 60 - 532)
+    # pixels without a true depth, or outside ``valid``, are not counted
+    gt_holes = gt.copy()
+    gt_holes[10:15, 20:30] = 0.0
+    assert phantom_counts(depth, gt_holes, mask)["glass"] == (0, 50)
+    valid = np.ones_like(mask)
+    valid[35:40, 0:4] = False
+    assert phantom_counts(depth, gt, mask, valid)["elsewhere"][0] == 0
+    with pytest.raises(ValueError, match="one size"):
+        phantom_counts(depth, gt[:, :50], mask)
