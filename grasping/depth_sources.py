@@ -23,7 +23,7 @@ import numpy as np
 from grasping.degraded import DegradedDepth, is_degraded_spec, parse_degraded
 from grasping.device_protocols import Frame
 from transcg.completion import GroundTruth, needs_ground_truth, run_completion
-from transcg.phantoms import PHANTOM_MARGIN_M
+from transcg.phantoms import PHANTOM_MARGIN_M, is_phantom
 from transcg.plugins import is_plugin_spec, load_plugin
 
 #: The named depth sources (a degraded oracle is a spec, see the module docstring).
@@ -213,7 +213,7 @@ def cloud_phantom_fraction(depth_m: np.ndarray, depth_gt: np.ndarray, index: np.
     seen = g > 0
     if not seen.any():
         return None
-    phantom = d < g - margin_m
+    phantom = is_phantom(d, g, margin_m)
     if region is not None:
         phantom &= np.asarray(region, dtype=bool).reshape(-1)[index]
     return float(np.mean(phantom[seen]))

@@ -387,10 +387,9 @@ def table_v_rows(experiments: Iterable[ExperimentRecord]) -> list[tuple[str, ...
              phantom_cell(c), str(c["num_grasped"]), end) for name, c, end in rows]
 
 
-def phantom_cell(c: dict, pct=None) -> str:
+def phantom_cell(c: dict, pct=_pct) -> str:
     """``"26.5 % (9.6 %)"`` (``pct`` formats a share): the phantom share of the counts ``c`` and,
     in brackets, its part off the glass (a JSON written before that figure: the share alone)."""
-    pct = pct or _pct
     off = c.get("phantom_off_glass")
     return pct(c.get("phantom_fraction")) + ("" if off is None else f" ({pct(off)})")
 

@@ -308,6 +308,7 @@ def test_front_weight_charges_errors_towards_the_camera_more_and_moves_the_best_
     with pytest.raises(ValueError, match="front_weight"):
         LossConfig(front_weight=0.0)
 
+
 def test_mask_weight_weights_the_transparent_pixels():
     """A quarter of the pixels transparent and 0.1 m off, the rest exact: the plain mean is
     0.01/4 m²; with weight 3 the glass has 3·0.25 of 1.5 of the weight, so 0.005 m²."""

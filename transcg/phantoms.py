@@ -21,6 +21,12 @@ RING_PX = 8
 REGIONS = ("glass", "ring", "elsewhere")
 
 
+def is_phantom(depth_m: np.ndarray, depth_gt: np.ndarray, margin_m: float = PHANTOM_MARGIN_M) -> np.ndarray:
+    """Bool array (the inputs' shape): depth present and more than ``margin_m`` in front of a true
+    surface (``depth_gt`` > 0), metres."""
+    return (depth_gt > 0) & (depth_m > 0) & (depth_m < depth_gt - margin_m)
+
+
 def phantom_counts(depth_m, depth_gt, mask, valid=None, margin_m: float = PHANTOM_MARGIN_M,
                    ring_px: int = RING_PX) -> dict[str, tuple[int, int]]:
     """Phantom pixels of one image per region, as ``{region: (phantoms, pixels)}``.
@@ -43,7 +49,7 @@ def phantom_counts(depth_m, depth_gt, mask, valid=None, margin_m: float = PHANTO
     counted = depth_gt > 0
     if valid is not None:
         counted &= np.asarray(valid).astype(bool)
-    phantom = counted & (depth_m > 0) & (depth_m < depth_gt - margin_m)
+    phantom = counted & is_phantom(depth_m, depth_gt, margin_m)
     ring = ndimage.binary_dilation(mask, iterations=ring_px) & ~mask if ring_px > 0 and mask.any() else np.zeros_like(mask)
     regions = {"glass": mask, "ring": ring, "elsewhere": ~mask & ~ring}
     return {name: (int((phantom & where).sum()), int((counted & where).sum())) for name, where in regions.items()}
