@@ -2,7 +2,7 @@
 
 ``run_paper(TrialsOptions(...))`` runs the protocol (5 experiments of 7–8 novel objects; grasp
 until the table is clear or one object has failed 3 times) for raw, inpainted, DFNet-completed
-and ground-truth depth on the same experiment seeds, on ``opts.engine``, and the ground-truth
+(the shipped network and the exact DFNet) and ground-truth depth on the same experiment seeds, on ``opts.engine``, and the ground-truth
 (oracle) row on pybullet too. A depth source whose weights are missing is skipped with the reason.
 The oracle row uses the ``ideal`` camera: it reads only the rendered ground-truth depth, which is
 the same whatever the sensor model, so the stereo/ToF simulation would be wasted time.
@@ -27,7 +27,10 @@ from grasping.pipeline import GraspPipeline, MissingWeightsError, PipelineConfig
 from grasping.trials import PAPER_SUCCESS_FOOTNOTE, ExperimentRecord, paper_success_cell, phantom_cell, total, write_json
 from transcg.io import atomic_write_bytes, atomic_write_text
 
-PAPER_DEPTHS = ("raw", "inpaint", "dfnet", "gt")
+#: Table V's rows: ``dfnet`` is the shipped network, ``dfnet_paper`` the exact DFNet (the issue asks for both).
+PAPER_DEPTHS = ("raw", "inpaint", "dfnet", "dfnet_paper", "gt")
+#: What each DFNet row runs, in the table's depth column (the model cards: transcg/weights/*.json).
+ROW_NAMES = {"dfnet": "dfnet (shipped: GatedHeightDFNet)", "dfnet_paper": "dfnet_paper (the paper's DFNet)"}
 ORACLE_ENGINES = ("mujoco", "pybullet")
 
 
@@ -84,7 +87,7 @@ def run_paper(opts: TrialsOptions, depths=PAPER_DEPTHS, oracle_engines=ORACLE_EN
     if "gt" in depths:
         jobs += [(e, "gt") for e in oracle_engines if e != opts.engine]
     # a DFNet row makes about twice the attempts of the others: started first, the workers end together
-    order = sorted(range(len(jobs)), key=lambda i: jobs[i][1] != "dfnet")
+    order = sorted(range(len(jobs)), key=lambda i: not jobs[i][1].startswith("dfnet"))
     show = progress and workers <= 1
     rows = in_processes(_one, [(opts, *jobs[i], show) for i in order], workers)
     return [rows[order.index(i)] for i in range(len(jobs))]
@@ -131,11 +134,13 @@ def markdown_table(rows: list[PaperRow], paper_note: bool = True) -> str:
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         if r.skipped:
-            lines.append(f"| {r.depth} | {r.engine} | {r.camera} | – | – | skipped: {r.skipped.split('. ')[0]} "
+            lines.append(f"| {ROW_NAMES.get(r.depth, r.depth)} | {r.engine} | {r.camera} | – | – | "
+                         f"skipped: {r.skipped.split('. ')[0]} "
                          f"| | | | |")
             continue
         c = r.totals
-        lines.append(f"| {r.depth} | {r.engine} | {r.camera} | {c['num_objects']} | {c['num_attempts']} | "
+        lines.append(f"| {ROW_NAMES.get(r.depth, r.depth)} | {r.engine} | {r.camera} | {c['num_objects']} | "
+                     f"{c['num_attempts']} | "
                      f"{paper_success_cell(c, _pct, '–¹')} | {_pct(c['success_rate'])}{_ci(c['success_ci95'])} | "
                      f"{_pct(c['completion_rate'])}{_ci(c['completion_ci95'])} | {phantom_cell(c, _pct)} | "
                      f"{r.wall_s / 60:.1f} min |")

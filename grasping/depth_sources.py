@@ -3,7 +3,9 @@
 A *spec* names a source on the command line and in the tables:
 
 - ``raw``: the sensor's depth as captured; ``inpaint``: OpenCV Telea inpainting of its holes;
-  ``dfnet``: DFNet (``transcg.infer.DepthCompleter``); ``gt``: the simulator's exact depth;
+  ``dfnet``: the shipped completion network (``transcg.infer.DepthCompleter`` on the packaged
+  default weights, or ``--dfnet-weights``); ``dfnet_paper``: the exact DFNet of the paper on its
+  packaged weights (``transcg.infer.paper_weights_path``); ``gt``: the simulator's exact depth;
 - ``degraded:key=value,...``: the exact depth with controlled errors (``grasping.degraded``),
   e.g. ``degraded:bias=0.02,noise=0.01``.
 
@@ -27,7 +29,7 @@ from transcg.phantoms import PHANTOM_MARGIN_M, is_phantom
 from transcg.plugins import is_plugin_spec, load_plugin
 
 #: The named depth sources (a degraded oracle is a spec, see the module docstring).
-DEPTH_SOURCES = ("raw", "dfnet", "gt", "inpaint")
+DEPTH_SOURCES = ("raw", "dfnet", "dfnet_paper", "gt", "inpaint")
 INPAINT_UNITS_PER_M = 4000.0  # inpainting works on uint16 depth in 0.25 mm steps (up to 16 m)
 
 
@@ -154,10 +156,14 @@ def build_completion(spec: str, dfnet_weights=None, device: str | None = None):
         return GroundTruthDepth()
     if spec == "dfnet":
         return _depth_completer(dfnet_weights, device)
+    if spec == "dfnet_paper":
+        from transcg.infer import paper_weights_path
+
+        return _depth_completer(paper_weights_path(), device, name="dfnet_paper")
     return DegradedDepth(parse_degraded(spec))
 
 
-def _depth_completer(weights, device=None):
+def _depth_completer(weights, device=None, name: str = "dfnet"):
     from transcg.infer import DepthCompleter, default_weights_path
 
     path = Path(weights) if weights is not None else default_weights_path()
@@ -167,7 +173,9 @@ def _depth_completer(weights, device=None):
             f"`python scripts/train_dfnet.py --data-root <TransCG root> --out runs/dfnet` and copy "
             f"runs/dfnet/best.safetensors to {default_weights_path()} (or pass --dfnet-weights PATH); "
             f"meanwhile use --depth inpaint, raw or gt")
-    return DepthCompleter(weights=str(path), device=device)
+    completer = DepthCompleter(weights=str(path), device=device)
+    completer.name = name  # the label of its rows and files
+    return completer
 
 
 class FrameDepth:

@@ -3,7 +3,7 @@
 
     python scripts/bench_dfnet.py                     # fit a few steps on synthetic frames, then time
     python scripts/bench_dfnet.py --weights runs/dfnet/best.safetensors --threads 2 --compile
-    python scripts/bench_dfnet.py --weights transcg/weights/dfnet.safetensors --data-root data/sim-s48  # metrics on test frames
+    python scripts/bench_dfnet.py --weights transcg/weights/dfnet_paper.safetensors --data-root data/sim-s48  # metrics on test frames
     python scripts/bench_dfnet.py --train [--data data/sim-small]   # training-step options instead
     python scripts/bench_dfnet.py --auto --threads 2   # what precision="auto" runs for random, shipped, unseen weights
 
@@ -174,20 +174,20 @@ def main(argv=None) -> None:
 
 
 def auto_weights(folder: Path, seed: int) -> dict:
-    """name -> weights file: random, the shipped ones, and the shipped ones perturbed (never seen)."""
-    from transcg.infer import default_weights_path
+    """name -> weights file: random, the packaged DFNet's, and those perturbed (never seen)."""
+    from transcg.infer import paper_weights_path
     from transcg.weights_io import save_weights
 
     torch.manual_seed(seed)
     save_weights(DFNet().eval(), folder / "random.safetensors")
-    shipped = load_dfnet(default_weights_path())
+    shipped = load_dfnet(paper_weights_path())
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for tensor in shipped.state_dict().values():
             if tensor.is_floating_point() and tensor.numel() > 1:
                 tensor += 0.01 * tensor.std() * torch.randn(tensor.shape, generator=g)
     save_weights(shipped, folder / "unseen.safetensors")
-    return {"random": folder / "random.safetensors", "shipped (calibrated)": default_weights_path(),
+    return {"random": folder / "random.safetensors", "packaged DFNet (calibrated)": paper_weights_path(),
             "unseen (uncalibrated)": folder / "unseen.safetensors"}
 
 

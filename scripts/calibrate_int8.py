@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Calibrate DFNet's int8 path (``transcg.int8``) on training frames; write the scales beside the weights.
 
-    python scripts/calibrate_int8.py --data-root data/sim-s48            # -> transcg/weights/dfnet.int8.json
+    python scripts/calibrate_int8.py --data-root data/sim-s48            # -> transcg/weights/dfnet_paper.int8.json
     python scripts/calibrate_int8.py --data-root D --weights runs/dfnet/best.safetensors   # -> runs/dfnet/best.int8.json
     python scripts/calibrate_int8.py --data-root D --eval-samples 0      # calibrate only
 
@@ -29,7 +29,7 @@ from transcg.benchmark import max_relative_metric_diff
 from transcg.cli import cli_errors
 from transcg.convention import read_convention
 from transcg.evaluate import EvalConfig, evaluate_predictor
-from transcg.infer import default_weights_path
+from transcg.infer import paper_weights_path
 from transcg.int8 import Int8Config, build_int8_dfnet, calibrate, calibration_path
 from transcg.metrics import METRIC_NAMES
 from transcg.weights_io import load_dfnet
@@ -70,7 +70,7 @@ def evaluate_pair(model, net, root, count: int | None, size: tuple[int, int]) ->
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data-root", type=Path, required=True, help="a TransCG-layout dataset (train and test splits)")
-    p.add_argument("--weights", type=Path, default=None, help="DFNet .safetensors (default: the shipped weights)")
+    p.add_argument("--weights", type=Path, default=None, help="DFNet .safetensors (default: the packaged exact DFNet, transcg/weights/dfnet_paper.safetensors; the shipped variant runs fp32)")
     p.add_argument("--frames", type=int, default=16, help="calibration frames from the train split")
     p.add_argument("--eval-samples", type=int, default=None, help="first test frames to compare on (default all; 0: none)")
     p.add_argument("--image-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
@@ -81,7 +81,7 @@ def main(argv=None) -> None:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     if args.threads:
         torch.set_num_threads(args.threads)
-    weights = args.weights or default_weights_path()
+    weights = args.weights or paper_weights_path()
     if read_convention(weights).official:
         raise ValueError(f"{weights} uses the official input convention (normalised depth); calibrating it "
                          "on metre depth would measure the wrong ranges, and this script does not normalise")

@@ -14,7 +14,7 @@ Examples::
     python scripts/grasp_trials.py --paper            # Table V in simulation -> docs/table_v_sim.*
 
 ``--paper`` runs the paper's protocol (5 experiments of 7-8 novel objects, D435-like camera at the
-default render quality) for raw, inpaint, dfnet and gt depth on identical scenes on --engine, the
+default render quality) for raw, inpaint, dfnet, dfnet_paper and gt depth on identical scenes on --engine, the
 gt (oracle) row on pybullet too, and writes docs/table_v_sim.md (markdown table), .png (bar chart
 with 95 % intervals) and .json. DFNet is skipped, with the reason, until its weights exist.
 """
@@ -33,8 +33,9 @@ from envs.backends import SIM_IMAGE_SIZE
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (DFNet-completed; the shipped weights "
-              "transcg/weights/dfnet.safetensors or --dfnet-weights), gt (simulated ground truth, an oracle), "
+DEPTH_HELP = ("what the detector sees: raw (sensor), dfnet (completed by the shipped network, "
+              "transcg/weights/dfnet.safetensors, or --dfnet-weights), dfnet_paper (completed by the exact DFNet "
+              "of the paper, transcg/weights/dfnet_paper.safetensors), gt (simulated ground truth, an oracle), "
               "inpaint (OpenCV inpainting of the missing pixels, a classical baseline), degraded:key=value,... "
               "(gt with controlled errors, e.g. degraded:bias=0.02,noise=0.01; docs/completion_sweep.md). A "
               "comma list (e.g. raw,inpaint,gt) runs each on identical scenes. Your own network: MODULE:FACTORY[,key=value] "
@@ -101,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "as point clouds, grasps, the arm's motion; docs/visual_logs.md); needs pip install -e '.[viz]'")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("--paper", action="store_true", help="Table V in simulation: the paper's protocol for "
-                   "raw, inpaint, dfnet and gt on identical scenes (and gt on pybullet); writes --out-dir")
+                   "raw, inpaint, dfnet, dfnet_paper and gt on identical scenes (and gt on pybullet); writes --out-dir")
     p.add_argument("--per-object", action="store_true", help="each of the 12 test objects alone, grasped "
                    "from ground-truth depth in 3 scenes, on mujoco and pybullet; writes --out-dir/oracle_per_object.md")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),

@@ -3,12 +3,15 @@
 
     python scripts/ship_dfnet.py --run runs/dfnet-s48 --eval runs/table2.json \\
         --command "scripts/train_dfnet.py ..." [--out transcg/weights/dfnet.safetensors]
+    python scripts/ship_dfnet.py --run runs/ft --weights runs/ft/best.safetensors --eval runs/table2.json \\
+        --renamed transcg/weights/dfnet.safetensors=transcg/weights/dfnet_paper.safetensors
 
 Writes ``dfnet.safetensors`` and, beside it, ``dfnet.json`` whose ``metadata.card`` records the data
 (the generator's configuration and sample counts), the training (commands, epochs, optimiser steps,
-wall and CPU hours from the run's log), the validation metrics of the chosen epoch and the test
-metrics of ``--eval`` (the last JSON line of ``scripts/eval_dfnet.py``). ``DepthCompleter()``
-loads it by default.
+wall hours from the run's log, and the same for every run it continued: ``lineage``, followed
+through each run's ``--init-weights``; ``--renamed`` maps a recorded path to where those weights
+are now), the validation metrics of the chosen epoch and the test metrics of ``--eval`` (the last
+JSON line of ``scripts/eval_dfnet.py``). ``DepthCompleter()`` loads it by default.
 """
 
 import argparse
@@ -23,7 +26,7 @@ from transcg.infer import default_weights_path
 from transcg.gated_dfnet import GatedHeightDFNet
 from transcg.model import count_parameters
 from transcg.weights_io import load_dfnet, save_weights, weights_config
-from transcg.train_log import read_log
+from transcg.train_log import lineage_totals, read_log, training_lineage
 from transcg.cli import cli_errors
 
 
@@ -31,22 +34,28 @@ from transcg.cli import cli_errors
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", type=Path, required=True, help="train_dfnet.py --out-dir")
-    p.add_argument("--eval", type=Path, required=True, help="file with eval_dfnet.py's JSON line on the test split")
+    p.add_argument("--eval", type=Path, default=None,
+                   help="file with eval_dfnet.py's JSON line on the test split (without it the card's test is null: "
+                        "rerun with it once measured)")
     p.add_argument("--command", action="append", default=[], help="a command of the recipe (repeatable)")
     p.add_argument("--cpu", default="", help="the CPU the run used, in words")
     p.add_argument("--note", action="append", default=[], help="a fact about the run for the card (repeatable)")
     p.add_argument("--weights", type=Path, default=None,
                    help="the run's weights file to ship (default: RUN/best.safetensors, the best validation RMSE)")
+    p.add_argument("--renamed", action="append", default=[], metavar="OLD=NEW",
+                   help="weights a run recorded as --init-weights OLD that are now at NEW (repeatable)")
     p.add_argument("--out", type=Path, default=default_weights_path())
     args = p.parse_args(argv)
+    renamed = dict(_pair(r) for r in args.renamed)
     chosen = args.weights or args.run / "best.safetensors"
     run_meta = weights_config(chosen).get("metadata", {})
     if "train_config" not in run_meta:
         raise ValueError(f"{chosen} does not record its training run (a checkpoint's model.safetensors?): "
                          "ship a run's best.safetensors or last.safetensors")
     config = run_meta["train_config"]
-    rows = read_log(args.run)
-    evaluation = json.loads(args.eval.read_text().strip().splitlines()[-1])
+    rows = [r for r in read_log(args.run) if int(r["epoch"]) <= int(run_meta["epoch"])]
+    lineage = training_lineage(chosen, renamed)
+    evaluation = json.loads(args.eval.read_text().strip().splitlines()[-1]) if args.eval else None
     data_root = Path(config["data_root"])
     card = {
         "weights": args.out.name,
@@ -62,14 +71,25 @@ def main(argv=None) -> None:
             "cpu": args.cpu or os.uname().machine,
             "chosen_epoch": run_meta["epoch"],
             "notes": args.note,
+            "lineage": lineage,
+            "total": lineage_totals(lineage),
         },
         "validation": {k[5:]: v for k, v in run_meta["metrics"].items() if k.startswith("eval_")},
-        "test": {"command": "scripts/eval_dfnet.py --data-root " + str(data_root), "split": evaluation["split"],
-                 "precision": evaluation["precision"], "results": evaluation["results"]},
+        "test": None if evaluation is None else {
+            "command": "scripts/eval_dfnet.py --data-root " + str(evaluation["data_root"]),
+            "split": evaluation["split"], "precision": evaluation["precision"], "results": evaluation["results"]},
     }
     model = load_dfnet(chosen)
     save_weights(model, args.out, metadata={"card": _finite(card), "input_convention": InputConvention().to_dict()})
-    print(json.dumps({"out": str(args.out), "bytes": args.out.stat().st_size, "epoch": run_meta["epoch"]}))
+    print(json.dumps({"out": str(args.out), "bytes": args.out.stat().st_size, "epoch": run_meta["epoch"],
+                      "total": card["training"]["total"]}))
+
+
+def _pair(text: str) -> tuple[str, str]:
+    old, sep, new = text.partition("=")
+    if not (sep and old and new):
+        raise ValueError(f"--renamed takes OLD=NEW, got {text!r}")
+    return old, new
 
 
 def network_name(model) -> str:

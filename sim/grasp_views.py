@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from grasping.depth_sources import spec_uses_rgb
 from grasping.pipeline import DEPTH_SOURCES, make_depth_source
 from grasping.pointcloud import world_box_mask
 from sim.capture import SENSORS, CaptureConfig, SceneCapture
@@ -55,7 +56,7 @@ class ViewSource:
 
         ``seed`` (non-negative) seeds the sensor and the RGB (``sim.capture``'s seed policy).
         """
-        view = self.camera.capture(scene, T_world_cam, seed, rgb=self.depth == "dfnet")
+        view = self.camera.capture(scene, T_world_cam, seed, rgb=spec_uses_rgb(self.depth))
         depth = np.asarray(self._depth_of(view.frame()), dtype=np.float32)
         half = np.asarray(scene.table.size_xy) / 2
         mask = world_box_mask(depth, self.K, T_world_cam, (-half[0], -half[1], -0.01), (half[0], half[1], 0.4))

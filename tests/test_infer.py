@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from conftest import requires_bf16
-from transcg.infer import DepthCompleter, DepthInputError, default_weights_path
+from transcg.infer import DepthCompleter, DepthInputError, default_weights_path, paper_weights_path
 from transcg.model import DFNet
 from transcg.weights_io import save_weights
 
@@ -125,13 +125,16 @@ def test_missing_default_weights_say_how_to_train_them(tmp_path, monkeypatch):
 SHIPPED_SAMPLE = Path(__file__).parent / "data" / "dfnet_sample.npz"
 
 
-def test_shipped_weights_complete_glass_closer_to_the_truth_than_raw_depth():
-    """The default weights load with no download and, on a sample of held-out objects, bring the
-    depth on the transparent mask much closer to the ground truth than the sensor's."""
-    assert default_weights_path().is_file(), "transcg/weights/dfnet.safetensors must ship"
+@pytest.mark.parametrize("weights", [None, "paper"], ids=["shipped", "paper DFNet"])
+def test_shipped_weights_complete_glass_closer_to_the_truth_than_raw_depth(weights):
+    """The default weights (and the exact DFNet's) load with no download and, on a sample of
+    held-out objects, bring the depth on the transparent mask much closer to the ground truth than
+    the sensor's."""
+    path = paper_weights_path() if weights else default_weights_path()
+    assert path.is_file(), f"{path} must ship"
     sample = np.load(SHIPPED_SAMPLE)
     rgb, raw, gt, mask = sample["rgb"], sample["depth"], sample["depth_gt"], sample["mask"]
-    completed = DepthCompleter(device="cpu", precision="fp32").complete(rgb, raw)
+    completed = DepthCompleter(path, device="cpu", precision="fp32").complete(rgb, raw)
     on_glass = mask & (gt > 0)
     assert on_glass.sum() > 1000
     raw_error = np.abs(raw - gt)[on_glass].mean()

@@ -15,7 +15,7 @@ from transcg import cpu, int8
 from transcg.benchmark import METRIC_FLOORS, synthetic_batch
 from transcg.cpu import UnsupportedPrecisionError, resolve_conv_path
 from transcg.fast_inference import build_inference_model, resolve_dfnet_path
-from transcg.infer import DepthCompleter, default_weights_path
+from transcg.infer import DepthCompleter, paper_weights_path
 from transcg.metrics import METRIC_NAMES, compute_metrics
 from dfnet_fixtures import dfnet_with_batchnorm_statistics
 from transcg.model import DFNet
@@ -121,7 +121,7 @@ def test_shipped_weights_int8_close_to_fp32_on_the_test_sample(one_torch_thread)
     calibration = int8.Int8Calibration.load(int8.packaged_calibration_path())
     comparison = calibration.info["test_comparison"]
     assert comparison["samples"] >= 40 and comparison["max_relative_metric_diff"] < 0.01
-    model = load_dfnet(default_weights_path())
+    model = load_dfnet(paper_weights_path())
     net = int8.build_int8_dfnet(model)  # finds the packaged scales by the weights' fingerprint
     assert net.calibration.fingerprint == calibration.fingerprint
     sample = np.load(SAMPLE)
@@ -151,11 +151,13 @@ def test_auto_picks_int8_where_it_runs_and_the_weights_are_calibrated(monkeypatc
     assert resolve_conv_path("auto") == "int8"  # AVX-512 without bf16: measured faster than fp32 too
 
 
-def test_auto_on_this_cpu_for_the_shipped_weights():
-    """Under `make test` and `make test-avx2` (int8 on both where it runs): what DepthCompleter runs."""
+def test_auto_on_this_cpu_for_the_packaged_dfnet():
+    """Under `make test` and `make test-avx2` (int8 on both where it runs): what DepthCompleter runs
+    for the packaged exact DFNet; the shipped default (a GatedHeightDFNet) runs its fp32 path."""
     f = cpu.cpu_features()
     expected = "int8" if f.int8 else "bf16" if f.bf16_native else "winograd" if f.winograd_faster else "fp32"
-    completer = DepthCompleter(device="cpu", image_size=(64, 48))
+    assert DepthCompleter(device="cpu", image_size=(64, 48)).precision == "fp32"
+    completer = DepthCompleter(paper_weights_path(), device="cpu", image_size=(64, 48))
     assert completer.precision == expected
     if expected == "int8":
         assert isinstance(completer.net, int8.Int8DFNet)

@@ -16,6 +16,7 @@ import torch
 from transcg.convention import InputConvention, official_denormalise, official_normalise
 from transcg.training_data import TransCGDataset
 from transcg.fast_inference import build_inference_model
+from transcg.gated_dfnet import GatedHeightDFNet
 from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES, MetricAccumulator
 from transcg.model import DFNet, count_parameters
@@ -137,16 +138,23 @@ def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convent
     ``"official"`` weights every image's depth (already at the working size and range-filtered by
     the dataset) gets the official normalisation and the output is mapped back to metres.
     ``int8_calibration``: the int8 path's scales (:mod:`transcg.int8`; None: the packaged weights').
+    ``predict(rgb, depth, K=None)`` hands a variant (``transcg.gated_dfnet``, whose table plane is
+    rayed through the camera) the 3×3 intrinsics ``K`` at the working size; DFNet ignores them.
     """
     device = torch.device(device)
     net = build_inference_model(model, precision, device, int8_calibration=int8_calibration)
     official = convention is not None and convention.official
+    variant = isinstance(model, GatedHeightDFNet)
 
-    def predict(rgb, depth):
+    def predict(rgb, depth, K=None):
         if official:
             normed = [official_normalise(d.cpu().numpy(), convention) for d in depth]
             depth = torch.from_numpy(np.stack([n[0] for n in normed]))
-        pred = net(rgb.to(device), depth.to(device))
+        if variant and K is not None:
+            intrinsics = torch.tensor([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], dtype=torch.float32, device=device)
+            pred = net(rgb.to(device), depth.to(device), intrinsics.expand(len(depth), 4))
+        else:
+            pred = net(rgb.to(device), depth.to(device))
         if official:
             pred = torch.stack([official_denormalise(p.float(), lo, hi, convention) for p, (_, lo, hi) in zip(pred, normed)])
         if device.type == "cuda":
@@ -165,7 +173,7 @@ def evaluate_model(model: DFNet, config: EvalConfig, on_sample=None,
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     predict = dfnet_predictor(model, config.precision, device, convention, int8_calibration)
-    groups = evaluate_predictor(predict, config, on_sample)
+    groups = evaluate_predictor(predict, config, on_sample, with_intrinsics=True)
     extras = {
         "peak_mb": (torch.cuda.max_memory_allocated(device) / 1e6 if device.type == "cuda" else peak_rss_mb()),
         "peak_memory_kind": "cuda_allocated" if device.type == "cuda" else "process_rss",

@@ -35,8 +35,12 @@ from transcg.weights_io import load_dfnet
 
 #: The network's working size (width, height), as in the paper.
 WORKING_SIZE = (320, 240)
-#: Name of the packaged default weights inside ``transcg/weights/``.
+#: Name of the packaged default weights inside ``transcg/weights/`` (the shipped network, a
+#: ``GatedHeightDFNet``; its model card is the JSON beside it, docs/dfnet.md#the-shipped-weights).
 DEFAULT_WEIGHTS_NAME = "dfnet.safetensors"
+#: Name of the packaged weights of the exact DFNet (the paper's architecture, with an int8
+#: calibration): the network of Table II's DFNet row and of ``--depth dfnet_paper``.
+PAPER_WEIGHTS_NAME = "dfnet_paper.safetensors"
 #: Median of valid input depth, metres, of a table-top view (TransCG: 0.3-1.5 m); outside it the
 #: depth is in other units (a median of 800 is millimetres, 80 centimetres, 8 decimetres).
 PLAUSIBLE_MEDIAN_M = (0.1, 5.0)
@@ -51,6 +55,11 @@ class DepthInputError(ValueError):
 def default_weights_path() -> Path:
     """Where the project's default DFNet weights live (``transcg/weights/dfnet.safetensors``)."""
     return Path(str(resources.files("transcg"))) / "weights" / DEFAULT_WEIGHTS_NAME
+
+
+def paper_weights_path() -> Path:
+    """Where the packaged weights of the exact DFNet live (``transcg/weights/dfnet_paper.safetensors``)."""
+    return Path(str(resources.files("transcg"))) / "weights" / PAPER_WEIGHTS_NAME
 
 
 def _load_default_model(device: str) -> DFNet:

@@ -22,8 +22,8 @@ in the torch wheel: no extra dependency):
 
 The activation scales are data, not code: :func:`calibrate` measures them on a few frames and
 :meth:`Int8Calibration.save` writes them to a small JSON beside the weights
-(``scripts/calibrate_int8.py``; the packaged ``transcg/weights/dfnet.int8.json`` belongs to
-``dfnet.safetensors``, matched by a fingerprint of the weights). A network built from a
+(``scripts/calibrate_int8.py``; the packaged ``transcg/weights/dfnet_paper.int8.json`` belongs to
+``dfnet_paper.safetensors``, matched by a fingerprint of the weights). A network built from a
 calibration needs no data at run time. For weights without one, ``precision="auto"`` on a CPU
 without native bf16 calls :func:`auto_calibrate` once: scales measured on the packaged held-out
 sample (:func:`heldout_batch`, scenes no weights were trained on) or on frames the caller passes,
@@ -313,8 +313,9 @@ def synthetic_frames(n: int = 4, width: int = 320, height: int = 240, seed: int 
 
 
 def packaged_calibration_path() -> Path:
-    """``transcg/weights/dfnet.int8.json``: the calibration of the packaged weights."""
-    return Path(str(resources.files("transcg"))) / "weights" / f"dfnet{CALIBRATION_SUFFIX}"
+    """``transcg/weights/dfnet_paper.int8.json``: the calibration of the packaged DFNet (the
+    paper's architecture; the shipped default is a variant, which runs fp32)."""
+    return Path(str(resources.files("transcg"))) / "weights" / f"dfnet_paper{CALIBRATION_SUFFIX}"
 
 
 def calibration_path(weights_path) -> Path:

@@ -41,3 +41,60 @@ def _parse(value: str):
         except ValueError:
             return value
 
+
+
+def training_lineage(weights, renamed: dict | None = None, max_stages: int = 16) -> list[dict]:
+    """The training stages that led to a weights file, oldest first, for a model card.
+
+    A run's weights (``best``/``last.safetensors`` or a copy) record their ``train_config`` and
+    epoch; a run started with ``init_weights`` continues the weights it names. Each stage is
+    ``{"weights", "run", "chosen_epoch", "epochs", "optimizer_steps", "wall_hours", "init_weights"}``
+    counted from the run's ``log.csv`` up to the chosen epoch (later epochs belong to another
+    branch). The chain ends at weights without a run: a packaged file with a model card gives a
+    last stage ``{"weights", "card_training"}`` (its card's totals), other weights
+    ``{"weights", "untrained": True}`` (e.g. a random start).
+
+    Args:
+        weights: the ``.safetensors`` file at the end of the chain.
+        renamed: ``{recorded path: path now}`` for weights moved since a run recorded them.
+    Raises:
+        ValueError: a chain longer than ``max_stages`` (a loop) or an ``init_weights`` file that is gone.
+    """
+    from transcg.weights_io import weights_config  # weights_io imports torch: only when asked
+
+    renamed = {str(k): str(v) for k, v in (renamed or {}).items()}
+    stages, path = [], Path(weights)
+    while True:
+        if len(stages) >= max_stages:
+            raise ValueError(f"training lineage of {weights} is longer than {max_stages} stages (a loop?)")
+        if not path.is_file():
+            raise ValueError(f"training lineage of {weights}: {path} does not exist (moved? pass it as renamed)")
+        meta = weights_config(path).get("metadata", {})
+        if "train_config" not in meta:
+            card = meta.get("card", {}).get("training")
+            stages.append({"weights": str(path), "card_training": card} if card else {"weights": str(path), "untrained": True})
+            break
+        config, epoch = meta["train_config"], int(meta["epoch"])
+        rows = [r for r in read_log(config["out_dir"]) if int(r["epoch"]) <= epoch]
+        init = config.get("init_weights") or None
+        stages.append({"weights": str(path), "run": config["out_dir"], "chosen_epoch": epoch, "epochs": len(rows),
+                       "optimizer_steps": sum(int(r.get("steps") or 0) for r in rows),
+                       "wall_hours": round(sum(float(r.get("time_s") or 0) for r in rows) / 3600, 2),
+                       "init_weights": init})
+        if init is None:
+            break
+        path = Path(renamed.get(init, init))
+    return stages[::-1]
+
+
+def lineage_totals(stages: list[dict]) -> dict:
+    """Epochs, optimizer steps and wall hours summed over :func:`training_lineage`'s stages (a
+    packaged start counts its card's ``epochs_run``, ``optimizer_steps`` and ``wall_hours``)."""
+    totals = {"epochs": 0, "optimizer_steps": 0, "wall_hours": 0.0}
+    for stage in stages:
+        card = stage.get("card_training")
+        figures = stage if card is None else {**card, "epochs": card.get("epochs_run")}
+        for key in totals:
+            totals[key] += figures.get(key) or 0
+    totals["wall_hours"] = round(totals["wall_hours"], 2)
+    return totals
