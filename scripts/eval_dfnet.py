@@ -2,6 +2,7 @@
 """The paper's Table II on a TransCG-layout split: raw depth, the inpainting baseline and DFNet.
 
     python scripts/eval_dfnet.py --data-root data/sim-s48                     # shipped weights
+    python scripts/eval_dfnet.py --data-root data/sim-s48 --methods raw inpaint dfnet dfnet_paper  # + the exact DFNet
     python scripts/eval_dfnet.py --data-root D --weights runs/dfnet/best.safetensors --error-maps out/maps
     python scripts/eval_dfnet.py --data-root D --methods dfnet --split val
     python scripts/eval_dfnet.py --data-root D --figure docs/dfnet_error_maps.png --figure-samples 108 180 171
@@ -20,7 +21,9 @@ DFNet. The inpainting row is the grasp pipeline's own baseline (``grasping.pipel
 Each set of weights is fed in its own input convention (``transcg.convention``, recorded in the
 weights' JSON): ours in metres, weights converted from the official checkpoint
 (``scripts/convert_official_dfnet.py``) or read directly with ``--official-checkpoint`` with the
-official inference's preprocessing; their row is labelled "DFNet (official)".
+official inference's preprocessing; their row is labelled "DFNet (official)". The ``dfnet`` row is
+labelled with its architecture (the shipped weights are a ``GatedHeightDFNet``); ``dfnet_paper``
+scores the packaged exact DFNet (``transcg/weights/dfnet_paper.safetensors``) beside it.
 
 ``--depth MODULE:FACTORY[,key=value]`` (repeatable) adds a row for your own depth-completion
 network (``transcg.plugins``, docs/trials.md#your-own-depth-completion), labelled with its ``name``
@@ -39,7 +42,8 @@ from transcg.convention import InputConvention, read_convention
 from transcg.cpu import cpu_features, resolve_conv_path
 from transcg.evaluate import (TABLE_HEADER, EvalConfig, error_map_collector, error_map_figure, error_map_writer,
                               evaluate_model, evaluate_predictor, table_row)
-from transcg.infer import default_weights_path
+from transcg.gated_dfnet import VARIANT_INFERENCE_PATH, GatedHeightDFNet
+from transcg.infer import default_weights_path, paper_weights_path
 from transcg.int8 import find_calibration
 from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES
@@ -48,8 +52,9 @@ from transcg.official import load_official_dfnet
 from transcg.plugins import PluginFailure, completion_predictor, load_plugin
 from transcg.cli import cli_errors
 
-METHODS = ("raw", "inpaint", "dfnet")
-NAMES = {"raw": "raw sensor", "inpaint": "inpainting", "dfnet": "DFNet"}
+METHODS = ("raw", "inpaint", "dfnet", "dfnet_paper")
+DEFAULT_METHODS = ("raw", "inpaint", "dfnet")
+NAMES = {"raw": "raw sensor", "inpaint": "inpainting", "dfnet": "DFNet", "dfnet_paper": "DFNet (paper's)"}
 
 
 def _raw(rgb, depth):
@@ -70,7 +75,9 @@ def main(argv=None) -> None:
                         help="an official TransCG DFNet checkpoint (read with weights_only=True, official preprocessing)")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--val-fraction", type=float, default=0.1, help="with --split val: as in training")
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=METHODS,
+                   help="rows: raw, inpaint, dfnet (--weights, default the shipped network), dfnet_paper (the "
+                        "packaged exact DFNet); default raw inpaint dfnet")
     p.add_argument("--cameras", type=int, nargs="+", default=[1, 2])
     p.add_argument("--scene-types", nargs="+", default=None, choices=("isolated", "cluttered"))
     p.add_argument("--image-size", type=int, nargs=2, default=[320, 240], metavar=("W", "H"))
@@ -96,15 +103,16 @@ def main(argv=None) -> None:
                         max_samples=args.max_samples, precision=args.precision, device=args.device,
                         val_fraction=args.val_fraction, region=args.region)
     weights = args.official_checkpoint or args.weights or default_weights_path()
-    model, convention = _load(args) if "dfnet" in args.methods else (None, None)
-    # int8 scales from beside the weights (or the packaged weights'); official weights have none
-    calibration = find_calibration(model, weights) if model is not None and not args.official_checkpoint else None
-    names = dict(NAMES, dfnet="DFNet (official)" if convention and convention.official else "DFNet")
+    networks = _networks(args, weights)
+    convention = networks["dfnet"][1] if "dfnet" in networks else None
+    names = dict(NAMES)
+    if "dfnet" in networks:
+        names["dfnet"] = "DFNet (official)" if convention.official else getattr(networks["dfnet"][0], "model_name", "DFNet")
     plugins = {spec: load_plugin(spec, device=args.device) for spec in args.depth}  # a bad one fails here
     names.update({spec: p.name for spec, p in plugins.items()})
     results, failed = {}, {}
     for method in args.methods:
-        results[method] = _evaluate(method, args, config, model, convention, calibration)
+        results[method] = _evaluate(method, args, config, *networks.get(method, (None, None, None)))
     for spec, plugin in plugins.items():
         try:
             results[spec] = evaluate_predictor(completion_predictor(plugin), config, with_intrinsics=True)
@@ -114,7 +122,8 @@ def main(argv=None) -> None:
     rows = [m for m in [*args.methods, *plugins] if m in results]
     if not rows:
         raise ValueError("no method was evaluated: " + "; ".join(failed.values()))
-    precision = resolve_conv_path(args.precision, args.device, int8_calibrated=calibration is not None)
+    paths = {m: _inference_path(model, calibration, args) for m, (model, _, calibration) in networks.items()}
+    precision = paths.get("dfnet", next(iter(paths.values()), None))
     groups = list(next(iter(results.values())))
     width = max(12, *(len(names[m]) for m in rows))
     pixels = "transparent mask" if args.region == "mask" else "all valid pixels"
@@ -123,25 +132,43 @@ def main(argv=None) -> None:
         print(f"{'method':<{width}}" + TABLE_HEADER[12:])  # the header's first 12 characters: the method column
         for method in rows:
             print(table_row(names[method].ljust(width), results[method][group]))
-    print(f"(DFNet at {precision} on {args.device}; memory = process RSS; CPU {cpu_features().capability})")
+    at = ", ".join(f"{names[m]} at {path}" for m, path in paths.items())
+    print(f"({at or 'no network'} on {args.device}; memory = process RSS; CPU {cpu_features().capability})")
     if args.markdown:
         print(markdown(results, rows, groups, names))
     print(json.dumps({"split": args.split, "region": args.region, "data_root": str(args.data_root), "precision": precision,
-                      "weights": str(weights), "input_convention": convention.kind if convention else None,
+                      "precisions": paths, "weights": str(weights), "input_convention": convention.kind if convention else None,
                       "results": results, "plugins": {s: {"name": p.name, "config": p.config} for s, p in plugins.items()},
                       "plugin_errors": failed}))
 
 
-def _load(args):
-    """The DFNet to evaluate and its input convention (from the weights' JSON, or official)."""
-    if args.official_checkpoint is not None:
-        return load_official_dfnet(args.official_checkpoint)[0], InputConvention(kind="official")
-    weights = args.weights or default_weights_path()
-    return load_dfnet(weights), read_convention(weights)
+def _networks(args, weights) -> dict:
+    """``{method: (network, input convention, int8 calibration or None)}`` for the DFNet rows asked
+    for: ``dfnet`` from ``weights`` (official checkpoints in their convention, without int8 scales),
+    ``dfnet_paper`` the packaged exact DFNet with its calibration."""
+    networks = {}
+    if "dfnet" in args.methods:
+        if args.official_checkpoint is not None:
+            networks["dfnet"] = (load_official_dfnet(weights)[0], InputConvention(kind="official"), None)
+        else:
+            model = load_dfnet(weights)
+            networks["dfnet"] = (model, read_convention(weights), find_calibration(model, weights))
+    if "dfnet_paper" in args.methods:
+        model = load_dfnet(paper_weights_path())
+        networks["dfnet_paper"] = (model, read_convention(paper_weights_path()),
+                                   find_calibration(model, paper_weights_path()))
+    return networks
+
+
+def _inference_path(model, calibration, args) -> str:
+    """The path a network's row ran: a variant's own fp32 path, else DFNet's at ``--precision``."""
+    if isinstance(model, GatedHeightDFNet):
+        return VARIANT_INFERENCE_PATH
+    return resolve_conv_path(args.precision, args.device, int8_calibrated=calibration is not None)
 
 
 def _evaluate(method: str, args, config: EvalConfig, model, convention: InputConvention, calibration=None) -> dict:
-    if method != "dfnet":
+    if model is None:
         return evaluate_predictor(_raw if method == "raw" else _inpaint, config)
     hooks = [error_map_writer(args.error_maps, args.num)] if args.error_maps else []
     if args.figure:

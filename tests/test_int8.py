@@ -304,3 +304,57 @@ def test_the_probe_runs_under_the_avx2_restriction():
     assert "int8" in f.to_dict()
     if f.onednn_isa.upper() == "AVX2":
         assert f.int8, f.int8_missing
+
+
+@pytest.fixture(scope="module")
+def tiny_variant(tiny):
+    """A GatedHeightDFNet on the tiny backbone, its output conv perturbed so that gate and height vary."""
+    from transcg.gated_dfnet import GatedHeightConfig, GatedHeightDFNet
+
+    net = GatedHeightDFNet(GatedHeightConfig(hidden=16, num_layers=2, growth=4))
+    net.load_backbone(tiny)
+    with torch.no_grad():
+        torch.manual_seed(3)
+        net.backbone.head[-1].weight.normal_(0, 0.05)
+    return net.eval()
+
+
+@requires_int8
+def test_a_variant_runs_its_backbone_in_int8_close_to_fp32(tiny_variant, one_torch_thread):
+    """Calibration and fingerprint are the backbone's; the table plane, gate and height stay fp32."""
+    calibration = int8.calibrate(tiny_variant, TINY_FRAMES)
+    assert calibration.fingerprint == int8.weights_fingerprint(tiny_variant.backbone)
+    net = int8.build_int8_dfnet(tiny_variant, calibration)
+    assert isinstance(net.backbone, int8.Int8DFNet) and not isinstance(tiny_variant.backbone, int8.Int8DFNet)
+    rgb, depth = TINY_FRAMES[0]
+    with torch.inference_mode():
+        ref, out = tiny_variant(rgb, depth), net(rgb, depth)
+    assert out.shape == ref.shape and (out - ref).abs().mean() < 0.02  # metres, on random weights
+
+
+@requires_int8
+def test_auto_gives_a_variant_int8_only_for_a_calibration_that_passed(tiny_variant, tmp_path, monkeypatch):
+    from transcg.weights_io import save_weights
+
+    weights = tmp_path / "variant.safetensors"
+    save_weights(tiny_variant, weights)
+    monkeypatch.setattr(int8, "calibrate", lambda *a, **k: pytest.fail("auto calibrated a variant"))
+    assert resolve_dfnet_path(tiny_variant, "auto", weights_path=weights) == ("fp32", None)
+    assert not int8.calibration_path(weights).exists()
+    monkeypatch.undo()
+    calibration = int8.calibrate(tiny_variant, TINY_FRAMES)
+    for diff, expected in ((0.004, "int8"), (0.025, "fp32")):
+        calibration.info["test_comparison"] = {"samples": 12, "max_relative_metric_diff": diff}
+        calibration.save(int8.calibration_path(weights))
+        assert resolve_dfnet_path(tiny_variant, "auto", weights_path=weights)[0] == expected
+    # asked for, int8 runs whatever the comparison said
+    assert isinstance(build_inference_model(tiny_variant, "int8", weights_path=weights).backbone, int8.Int8DFNet)
+
+
+def test_a_failed_packaged_comparison_counts_as_a_failed_check():
+    calibration = int8.Int8Calibration("0" * 64, {}, {}, int8.Int8Config(), {})
+    assert not int8.check_failed(calibration)
+    calibration.info["test_comparison"] = {"max_relative_metric_diff": int8.AUTO_TOLERANCE + 0.001}
+    assert int8.check_failed(calibration)
+    calibration.info["auto_check"] = {"passed": True}  # the check made on this machine decides
+    assert not int8.check_failed(calibration)

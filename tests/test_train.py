@@ -424,3 +424,30 @@ def test_the_standing_jobs_config_is_a_valid_train_config():
     config = TrainConfig.from_dict({**values, "data_root": "data/standing-trials", "out_dir": "runs/standing"})
     assert config.variant_config().gate and config.needs_plane()
     assert config.loss_config().front_weight == values.get("front_weight", 1.0)
+
+
+def test_training_lineage_counts_every_run_a_weights_file_continues(tmp_path):
+    """A fine-tune of a run that started from packaged weights: three stages, each run counted up to
+    the epoch that was kept (later epochs are another branch), the packaged start by its card."""
+    from transcg.model import DFNet
+    from transcg.train_log import lineage_totals, training_lineage, write_log
+    from transcg.weights_io import save_weights
+
+    net = DFNet(hidden=16, num_layers=2, growth=4)
+    start = tmp_path / "packaged.safetensors"
+    save_weights(net, start, metadata={"card": {"training": {"epochs_run": 10, "optimizer_steps": 100,
+                                                             "wall_hours": 1.0}}})
+    for run, epochs, keep, init in (("a", 5, 2, "moved/dfnet.safetensors"), ("b", 2, 1, str(tmp_path / "a" / "best.safetensors"))):
+        out = tmp_path / run
+        out.mkdir()
+        write_log(out, [{"epoch": e, "steps": 10 if run == "a" else 5, "time_s": 360.0} for e in range(epochs)])
+        save_weights(net, out / "best.safetensors",
+                     metadata={"epoch": keep, "train_config": {"out_dir": str(out), "init_weights": init}})
+    with pytest.raises(ValueError, match="moved/dfnet.safetensors does not exist"):
+        training_lineage(tmp_path / "b" / "best.safetensors")
+    stages = training_lineage(tmp_path / "b" / "best.safetensors", renamed={"moved/dfnet.safetensors": start})
+    assert [s["weights"] for s in stages] == [str(start), str(tmp_path / "a" / "best.safetensors"),
+                                              str(tmp_path / "b" / "best.safetensors")]
+    assert [(s.get("epochs"), s.get("optimizer_steps"), s.get("wall_hours")) for s in stages[1:]] == [(3, 30, 0.3),
+                                                                                                      (2, 10, 0.2)]
+    assert lineage_totals(stages) == {"epochs": 15, "optimizer_steps": 140, "wall_hours": 1.5}

@@ -25,8 +25,8 @@ import torch
 from torch import nn
 
 from transcg.cpu import fused_ops_run, resolve_conv_path
-from transcg.int8 import Int8Calibration, auto_calibrate, build_int8_dfnet, check_failed, find_calibration
-from transcg.gated_dfnet import GatedHeightDFNet
+from transcg.int8 import AUTO_TOLERANCE, Int8Calibration, auto_calibrate, build_int8_dfnet, check_failed, find_calibration
+from transcg.gated_dfnet import VARIANT_INFERENCE_PATH, GatedHeightDFNet
 from transcg.model import DFNet
 from transcg.winograd import WinogradDFNet
 
@@ -202,11 +202,11 @@ def resolve_dfnet_path(model: DFNet, precision: str = "auto", device: str | torc
     (:func:`transcg.int8.auto_calibrate`: on ``int8_frames`` or the packaged held-out sample, checked
     against fp32 within 1 %, cached beside the weights, once). A calibration whose check failed gives
     the fastest fp32 path with a RuntimeWarning. Explicit precisions are
-    :func:`transcg.cpu.resolve_conv_path`'s.
+    :func:`transcg.cpu.resolve_conv_path`'s. A ``GatedHeightDFNet``: :func:`_variant_path`.
     """
     device = torch.device(device)
-    if isinstance(model, GatedHeightDFNet):  # a variant runs its own fp32 path (VariantInference)
-        return "fp32", None
+    if isinstance(model, GatedHeightDFNet):
+        return _variant_path(model, precision, device, compile, int8_calibration, weights_path)
     if precision != "auto" or resolve_conv_path("auto", device, compile) != "int8":
         path = resolve_conv_path(precision, device, compile, int8_calibrated=int8_calibration is not None)
         if path == "int8" and int8_calibration is None:
@@ -222,13 +222,31 @@ def resolve_dfnet_path(model: DFNet, precision: str = "auto", device: str | torc
                           f"running {without}", RuntimeWarning, stacklevel=3)
             return without, None
     if calibration is not None and check_failed(calibration):
-        check = calibration.info["auto_check"]
+        auto = "auto_check" in calibration.info
+        check = calibration.info["auto_check" if auto else "test_comparison"]
+        frames = f"{check['frames']} held-out" if auto else f"{check['samples']} test"
         warnings.warn(f"int8 DFNet of these weights is {100 * check['max_relative_metric_diff']:.1f} % off fp32 on "
-                      f"{check['frames']} held-out frames (more than {100 * check['tolerance']:.0f} %); running "
+                      f"{frames} frames (more than {100 * AUTO_TOLERANCE:.0f} %); running "
                       f"{without} instead (scripts/calibrate_int8.py calibrates on your own data)",
                       RuntimeWarning, stacklevel=3)
         return without, None
     return resolve_conv_path("auto", device, compile, int8_calibrated=calibration is not None), calibration
+
+
+def _variant_path(model, precision, device, compile, int8_calibration, weights_path) -> tuple[str, Int8Calibration | None]:
+    """A ``GatedHeightDFNet``'s path: "int8" (its backbone, :func:`transcg.int8.quantised_part`) when
+    asked for, or for "auto" where int8 runs and the weights carry a calibration whose recorded
+    comparison with fp32 passed (:func:`transcg.int8.check_failed`); else fp32 (DFNet's bf16 and
+    Winograd paths are DFNet's own). "auto" never calibrates a variant on the fly: its gate
+    makes int8 drift past the 1 % bar more often than DFNet (docs/cpu.md)."""
+    if precision == "int8":
+        resolve_conv_path("int8", device, compile)  # raises where int8 cannot run
+        return "int8", int8_calibration or find_calibration(model, weights_path)
+    if precision == "auto" and resolve_conv_path("auto", device, compile, int8_calibrated=True) == "int8":
+        calibration = int8_calibration or find_calibration(model, weights_path)
+        if calibration is not None and not check_failed(calibration):
+            return "int8", calibration
+    return VARIANT_INFERENCE_PATH, None
 
 
 def build_inference_model(
@@ -245,12 +263,12 @@ def build_inference_model(
     module's ``dtype`` is float32 or bfloat16.
     """
     device = torch.device(device)
-    if isinstance(model, GatedHeightDFNet):  # DFNet's int8/bf16/Winograd paths are DFNet's own
-        return VariantInference(model).to(device).eval()
     path, int8_calibration = resolve_dfnet_path(model, precision, device, compile, int8_calibration, weights_path,
                                                 int8_frames)
     if path == "int8":
         return build_int8_dfnet(model, int8_calibration, weights_path)
+    if isinstance(model, GatedHeightDFNet):  # DFNet's bf16 and Winograd paths are DFNet's own
+        return VariantInference(model).to(device).eval()
     if path == "winograd":
         return WinogradDFNet(fold_batchnorm(model)).eval()
     dtype = torch.bfloat16 if path == "bf16" else torch.float32

@@ -41,8 +41,9 @@ from transcg.table_plane import PlaneFitConfig, depth_from_height, fit_table_pla
 TARGETS = ("height", "residual", "depth")
 #: The model name in the weights' config (:func:`transcg.weights_io.save_weights`).
 MODEL_NAME = "GatedHeightDFNet"
-#: The inference path every precision request gets (``transcg.fast_inference.build_inference_model``):
-#: the int8, bf16 and Winograd paths are DFNet's own; BatchNorm folding and conv+ReLU fusion apply.
+#: The inference path a variant gets where DFNet's would be bf16, Winograd or fp32
+#: (``transcg.fast_inference.build_inference_model``; those paths are DFNet's own): BatchNorm folded,
+#: conv+ReLU fused. Where int8 runs, the backbone runs int8 (``transcg.int8.quantised_part``).
 VARIANT_INFERENCE_PATH = "fp32"
 #: The D435's intrinsics as fractions of the image (fx/W, fy/H, cx/W, cy/H): used when a caller
 #: gives none (``DepthCompleter.complete`` has no intrinsics); the L515's differ by 3 %, which

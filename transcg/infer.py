@@ -29,7 +29,6 @@ import torch.nn.functional as F
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
 from transcg.fast_inference import VariantInference, build_inference_model, resolve_dfnet_path
 from transcg.geometry import scale_intrinsics
-from transcg.gated_dfnet import VARIANT_INFERENCE_PATH
 from transcg.model import DFNet
 from transcg.weights_io import load_dfnet
 
@@ -119,8 +118,6 @@ class DepthCompleter:
         # without native bf16 measures them once for weights that have none (transcg.fast_inference)
         self.precision, calibration = resolve_dfnet_path(model, precision, self.device, compile, weights_path=source,
                                                          int8_frames=int8_frames)
-        if getattr(model, "model_name", "DFNet") != "DFNet":  # a variant runs its own path (transcg.gated_dfnet)
-            self.precision = VARIANT_INFERENCE_PATH
         self.net = build_inference_model(model, self.precision, self.device, compile=compile,
                                          int8_calibration=calibration, weights_path=source)
         self.image_size = tuple(int(s) for s in image_size)

@@ -56,6 +56,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from transcg.gated_dfnet import GatedHeightDFNet
 from transcg.model import DFNet
 
 #: Suffix of a weights file's int8 calibration: ``dfnet.safetensors`` -> ``dfnet.int8.json``.
@@ -219,6 +220,12 @@ def _observed_nodes(prepared: torch.fx.GraphModule) -> dict[str, list[str]]:
 # --- calibration: activation scales measured on frames, saved beside the weights ---------------------------------
 
 
+def quantised_part(model: nn.Module) -> DFNet:
+    """The DFNet that int8 runs: ``model`` itself, or a ``GatedHeightDFNet``'s backbone. The
+    variant's table plane, gate and height stay fp32, as does every network's last convolution."""
+    return model.backbone if isinstance(model, GatedHeightDFNet) else model
+
+
 def weights_fingerprint(model: nn.Module) -> str:
     """sha256 (hex) of ``model``'s state dict: names, dtypes, shapes and bytes (CPU)."""
     digest = hashlib.sha256()
@@ -279,7 +286,9 @@ class Int8Calibration:
 def calibrate(model: DFNet, frames, config: Int8Config = Int8Config(), info: dict | None = None) -> Int8Calibration:
     """Measure the activation scales of ``model`` on ``frames``: an iterable of (rgb (1,3,H,W) in
     [0,1], depth (1,H,W) or (1,1,H,W) metres) at sides that are multiples of 16 (320×240 for the
-    working size); a handful of representative frames is enough (the script uses 16)."""
+    working size); a handful of representative frames is enough (the script uses 16). A
+    ``GatedHeightDFNet`` is calibrated on its backbone (:func:`quantised_part`)."""
+    model = quantised_part(model)
     prepared = prepare(model, config)
     count = 0
     with torch.inference_mode(), warnings.catch_warnings():
@@ -327,7 +336,9 @@ def calibration_path(weights_path) -> Path:
 def find_calibration(model: DFNet, weights_path=None) -> Int8Calibration | None:
     """The calibration of ``model``'s weights: beside ``weights_path``, the packaged one, or one that
     :func:`auto_calibrate` cached in :func:`user_cache_dir`, whichever has ``model``'s fingerprint;
-    None if none does (or none exists). A cached file that cannot be read counts as absent."""
+    None if none does (or none exists). A cached file that cannot be read counts as absent. A
+    variant's calibration is its backbone's (:func:`quantised_part`)."""
+    model = quantised_part(model)
     candidates = ([calibration_path(weights_path)] if weights_path is not None else []) + [packaged_calibration_path()]
     fingerprint = None
     for path in candidates:
@@ -388,8 +399,9 @@ class Int8DFNet(nn.Module):
         return self.graph(rgb.float().contiguous(), depth.float().contiguous())
 
 
-def build_int8_dfnet(model: DFNet, calibration: Int8Calibration | None = None, weights_path=None) -> Int8DFNet:
-    """The int8 network of ``model`` (not modified).
+def build_int8_dfnet(model: DFNet, calibration: Int8Calibration | None = None, weights_path=None) -> nn.Module:
+    """The int8 network of ``model`` (not modified): an :class:`Int8DFNet`, or for a
+    ``GatedHeightDFNet`` a copy whose backbone is one (its own ``forward``, plane and gate in fp32).
 
     ``calibration``: its activation scales; None: :func:`find_calibration` (beside ``weights_path``
     or packaged), else measured now on :func:`synthetic_frames` with a RuntimeWarning (slower to
@@ -400,6 +412,10 @@ def build_int8_dfnet(model: DFNet, calibration: Int8Calibration | None = None, w
     """
     from torch.ao.quantization.quantize_fx import convert_fx
 
+    if isinstance(model, GatedHeightDFNet):
+        variant = copy.deepcopy(model).cpu().float().eval()
+        variant.backbone = build_int8_dfnet(model.backbone, calibration, weights_path)
+        return variant
     model = copy.deepcopy(model).cpu().float().eval()
     if calibration is None:
         calibration = find_calibration(model, weights_path)
@@ -465,10 +481,14 @@ def _cached_path(fingerprint: str) -> Path:
 
 
 def check_failed(calibration: Int8Calibration) -> bool:
-    """True when ``calibration`` was measured by :func:`auto_calibrate` and its int8 network missed
-    fp32 by more than :data:`AUTO_TOLERANCE` (so ``precision="auto"`` runs fp32 for those weights)."""
+    """True when ``calibration`` records a comparison with fp32 that missed by more than
+    :data:`AUTO_TOLERANCE`: :func:`auto_calibrate`'s ``auto_check``, or the test-split comparison
+    of ``scripts/calibrate_int8.py`` (``test_comparison``). ``precision="auto"`` then runs fp32."""
     check = calibration.info.get("auto_check")
-    return bool(check) and not check.get("passed", False)
+    if check:
+        return not check.get("passed", False)
+    comparison = calibration.info.get("test_comparison") or {}
+    return comparison.get("max_relative_metric_diff", 0.0) > AUTO_TOLERANCE
 
 
 def int8_check(model: DFNet, net: nn.Module, batch: dict) -> dict:
