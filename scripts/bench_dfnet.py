@@ -52,7 +52,8 @@ from transcg.benchmark import (count_flops, interleaved_timings_ms, loading_rate
                                train_step_rates)
 from transcg.cpu import cpu_features, omp_wait_policy, resolve_conv_path, resolve_precision
 from transcg.evaluate import model_size_mb, peak_rss_mb
-from transcg.fast_inference import auto_calibrates, build_inference_model
+from transcg.fast_inference import auto_calibrates, build_inference_model, resolve_dfnet_path
+from transcg.gated_dfnet import GatedHeightDFNet
 from transcg.int8 import calibrate, find_calibration, synthetic_frames
 from transcg.model import DFNet, count_parameters
 from transcg.weights_io import load_dfnet
@@ -64,7 +65,9 @@ AUTO_CONFIG = {"bf16": "bf16 cl+fold", "int8": "int8", "winograd": "fp32 winogra
 
 
 def configurations(model: DFNet, compile: bool, int8_calibration=None) -> dict:
-    """name -> (predict(rgb, depth), dtype whose matmul roofline applies; fp32's for int8)."""
+    """name -> (predict(rgb, depth), dtype whose matmul roofline applies; fp32's for int8). A
+    GatedHeightDFNet (the shipped network) has fp32 and int8 paths only (Winograd and bf16 are DFNet's)."""
+    variant = isinstance(model, GatedHeightDFNet)
     def autocast(rgb, depth):
         with torch.autocast("cpu", dtype=torch.bfloat16):
             return model(rgb, depth).float()
@@ -73,14 +76,14 @@ def configurations(model: DFNet, compile: bool, int8_calibration=None) -> dict:
         "fp32 eager": (model, torch.float32),
         "fp32 cl+fold": (build_inference_model(model, "fp32"), torch.float32),
     }
-    if cpu_features().nnpack:
+    if cpu_features().nnpack and not variant:
         configs["fp32 winograd"] = (build_inference_model(model, "winograd"), torch.float32)
     if cpu_features().int8:
         configs["int8"] = (build_inference_model(model, "int8", int8_calibration=int8_calibration), torch.float32)
-    if cpu_features().bf16_native:
+    if cpu_features().bf16_native and not variant:
         configs["bf16 autocast"] = (autocast, torch.bfloat16)
         configs["bf16 cl+fold"] = (build_inference_model(model, "bf16"), torch.bfloat16)
-    if compile and cpu_features().bf16_native:
+    if compile and cpu_features().bf16_native and not variant:
         configs["bf16 compiled"] = (build_inference_model(model, "bf16", compile=True), torch.bfloat16)
     return configs
 
@@ -166,8 +169,10 @@ def main(argv=None) -> None:
         "peak_mb": round(peak_rss_mb(), 1), "threads": args.threads, **cpu_features().to_dict(),
         # weights without a calibration are calibrated on first use where that is the fast path
         # (unless the check fails, which --auto measures)
-        "dfnet_path": AUTO_CONFIG[resolve_conv_path("auto",
-                                                    int8_calibrated=int8_source == "weights" or auto_calibrates())],
+        "dfnet_path": (AUTO_CONFIG[resolve_dfnet_path(model, "auto", weights_path=args.weights)[0]]
+                       if isinstance(model, GatedHeightDFNet) else
+                       AUTO_CONFIG[resolve_conv_path("auto",
+                                                     int8_calibrated=int8_source == "weights" or auto_calibrates())]),
         "int8_scales_from": int8_source, "metric_frames": str(args.data_root or "synthetic"),
         "omp_wait_policy": omp_wait_policy(), "load_avg_1min": round(os.getloadavg()[0], 2),
     }))
