@@ -358,3 +358,23 @@ def test_a_failed_packaged_comparison_counts_as_a_failed_check():
     assert int8.check_failed(calibration)
     calibration.info["auto_check"] = {"passed": True}  # the check made on this machine decides
     assert not int8.check_failed(calibration)
+
+
+@requires_int8
+def test_depth_completer_hands_the_int8_variant_the_intrinsics(tiny_variant, tmp_path, one_torch_thread):
+    """The int8 variant rays its table plane through the caller's K like the fp32 one."""
+    from transcg.weights_io import save_weights
+
+    weights = tmp_path / "variant.safetensors"
+    save_weights(tiny_variant, weights)
+    int8.calibrate(tiny_variant, TINY_FRAMES).save(int8.calibration_path(weights))
+    rgb = (TINY_FRAMES[0][0][0].permute(1, 2, 0).numpy() * 255).astype(np.uint8)
+    K = np.array([[60.0, 0, 40], [0, 60.0, 32], [0, 0, 1]])  # not the D435's default
+    v, u = np.mgrid[0:64, 0:80]
+    depth = (0.7 / (0.5 * (v - 32) / 60.0 + 0.866)).astype(np.float32)  # a table tilted 30° seen through K
+    depth[20:40, 30:50] = 0  # a hole for the height head to fill
+    runs = {p: DepthCompleter(weights, device="cpu", precision=p, image_size=(80, 64)) for p in ("fp32", "int8")}
+    assert runs["int8"].precision == "int8"
+    with_k = {p: c.complete(rgb, depth, K) for p, c in runs.items()}
+    without = runs["int8"].complete(rgb, depth)
+    assert np.abs(with_k["int8"] - with_k["fp32"]).mean() < np.abs(with_k["int8"] - without).mean()
