@@ -136,6 +136,14 @@ def _add(total: dict, timings: dict) -> None:
         total[k] += v
 
 
+#: The frame check of rendered frames: exposure as the paper's; blur only for a frame with almost no
+#: detail (a failed render). A render has no motion blur, so a low Laplacian variance means a scene
+#: with little texture: the paper's threshold for a real camera's frames (30) dropped 150 of 864
+#: denoised renders of sim-s48 and the standing data (the lowest at 7.1, the median 77), whole
+#: low-texture scenes among them (docs/dataset.md#frame-checks).
+RENDER_VERIFY = VerifyConfig(min_laplacian_var=1.0)
+
+
 def verify_scene(root: Path, scene_id: int, perspectives: int, verify: VerifyConfig) -> dict[int, list[int]]:
     """Valid perspectives per camera: written completely and passing the blur and exposure checks."""
     valid = {}
@@ -146,7 +154,7 @@ def verify_scene(root: Path, scene_id: int, perspectives: int, verify: VerifyCon
 
 
 def generate(root, config: GeneratorConfig, workers: int = 2, ray_address: str | None = None,
-             verify: VerifyConfig = VerifyConfig(), progress: bool = True) -> dict:
+             verify: VerifyConfig = RENDER_VERIFY, progress: bool = True) -> dict:
     """Generate (or finish) a simulated TransCG dataset in ``root``.
 
     Args:
@@ -193,7 +201,7 @@ def generate(root, config: GeneratorConfig, workers: int = 2, ray_address: str |
             "stages": {k: round(v, 3) for k, v in sorted(stages.items())}}
 
 
-def index_complete_scenes(root, config: GeneratorConfig, verify: VerifyConfig = VerifyConfig()) -> dict:
+def index_complete_scenes(root, config: GeneratorConfig, verify: VerifyConfig = RENDER_VERIFY) -> dict:
     """Write the dataset metadata for the scenes finished so far, so that a dataset still being
     generated can already be read (for example to start training); returns the root metadata.
 
