@@ -130,6 +130,24 @@ def sample_intrinsics(sample: dict) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
+def variant_intrinsics(K, batch: int, device="cpu") -> tuple:
+    """``(intrinsics (batch, 4) fx, fy, cx, cy,)`` from a 3×3 ``K`` for a variant network's forward
+    (``transcg.gated_dfnet``); () for ``K`` None (the network's default intrinsics)."""
+    if K is None:
+        return ()
+    row = torch.tensor([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], dtype=torch.float32, device=device)
+    return (row.expand(batch, 4),)
+
+
+def network_predictor(net, variant: bool):
+    """``predict(rgb, depth, K)`` for :func:`evaluate_predictor` with ``with_intrinsics=True`` from a
+    network module: a variant gets ``K`` (:func:`variant_intrinsics`), DFNet ignores it."""
+    def predict(rgb, depth, K=None):
+        return net(rgb, depth, *variant_intrinsics(K, len(depth)) if variant else ())
+
+    return predict
+
+
 def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convention: InputConvention | None = None,
                     int8_calibration=None):
     """``predict`` for :func:`evaluate_predictor` from a DFNet (inference path at ``precision``).
@@ -150,11 +168,7 @@ def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convent
         if official:
             normed = [official_normalise(d.cpu().numpy(), convention) for d in depth]
             depth = torch.from_numpy(np.stack([n[0] for n in normed]))
-        if variant and K is not None:
-            intrinsics = torch.tensor([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], dtype=torch.float32, device=device)
-            pred = net(rgb.to(device), depth.to(device), intrinsics.expand(len(depth), 4))
-        else:
-            pred = net(rgb.to(device), depth.to(device))
+        pred = net(rgb.to(device), depth.to(device), *variant_intrinsics(K, len(depth), device) if variant else ())
         if official:
             pred = torch.stack([official_denormalise(p.float(), lo, hi, convention) for p, (_, lo, hi) in zip(pred, normed)])
         if device.type == "cuda":
