@@ -29,7 +29,6 @@ from transcg.benchmark import max_relative_metric_diff
 from transcg.cli import cli_errors
 from transcg.convention import read_convention
 from transcg.evaluate import EvalConfig, evaluate_predictor, network_predictor
-from transcg.gated_dfnet import GatedHeightDFNet
 from transcg.infer import paper_weights_path
 from transcg.int8 import Int8Config, build_int8_dfnet, calibrate, calibration_path
 from transcg.metrics import METRIC_NAMES
@@ -58,9 +57,9 @@ def evaluate_pair(model, net, root, count: int | None, size: tuple[int, int]) ->
     """The six metrics of fp32 (eager) and int8 on the first ``count`` test samples (None: all) and
     their relative differences, both through :func:`transcg.evaluate.evaluate_predictor`."""
     config = EvalConfig(str(root), "test", image_size=size, max_samples=count)
-    variant = isinstance(model, GatedHeightDFNet)  # rayed through each frame's own camera
-    fp32 = evaluate_predictor(network_predictor(model, variant), config, with_intrinsics=True)["all"]
-    int8 = evaluate_predictor(network_predictor(net, variant), config, with_intrinsics=True)["all"]
+    # a variant is rayed through each frame's own camera (network_predictor)
+    fp32 = evaluate_predictor(network_predictor(model), config, with_intrinsics=True)["all"]
+    int8 = evaluate_predictor(network_predictor(net), config, with_intrinsics=True)["all"]
     return {"samples": fp32["num_images"], "fp32": {k: fp32[k] for k in METRIC_NAMES},
             "int8": {k: int8[k] for k in METRIC_NAMES},
             "relative_diff": {k: (int8[k] - fp32[k]) / fp32[k] for k in METRIC_NAMES},

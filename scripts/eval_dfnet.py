@@ -42,7 +42,8 @@ from transcg.convention import InputConvention, read_convention
 from transcg.cpu import cpu_features, resolve_conv_path
 from transcg.evaluate import (TABLE_HEADER, EvalConfig, error_map_collector, error_map_figure, error_map_writer,
                               evaluate_model, evaluate_predictor, table_row)
-from transcg.gated_dfnet import VARIANT_INFERENCE_PATH, GatedHeightDFNet
+from transcg.fast_inference import resolve_dfnet_path
+from transcg.gated_dfnet import GatedHeightDFNet
 from transcg.infer import default_weights_path, paper_weights_path
 from transcg.int8 import find_calibration
 from transcg.io import atomic_write_png
@@ -154,16 +155,17 @@ def _networks(args, weights) -> dict:
             model = load_dfnet(weights)
             networks["dfnet"] = (model, read_convention(weights), find_calibration(model, weights))
     if "dfnet_paper" in args.methods:
-        model = load_dfnet(paper_weights_path())
-        networks["dfnet_paper"] = (model, read_convention(paper_weights_path()),
-                                   find_calibration(model, paper_weights_path()))
+        paper = paper_weights_path()
+        model = load_dfnet(paper)
+        networks["dfnet_paper"] = (model, read_convention(paper), find_calibration(model, paper))
     return networks
 
 
 def _inference_path(model, calibration, args) -> str:
-    """The path a network's row ran: a variant's own fp32 path, else DFNet's at ``--precision``."""
+    """The path a network's row ran: a variant's as ``transcg.fast_inference`` resolves it (fp32, or
+    int8 with its calibration), DFNet's at ``--precision``."""
     if isinstance(model, GatedHeightDFNet):
-        return VARIANT_INFERENCE_PATH
+        return resolve_dfnet_path(model, args.precision, args.device, int8_calibration=calibration)[0]
     return resolve_conv_path(args.precision, args.device, int8_calibrated=calibration is not None)
 
 

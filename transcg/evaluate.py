@@ -15,8 +15,8 @@ import torch
 
 from transcg.convention import InputConvention, official_denormalise, official_normalise
 from transcg.training_data import TransCGDataset
-from transcg.fast_inference import build_inference_model
-from transcg.gated_dfnet import GatedHeightDFNet
+from transcg.fast_inference import build_inference_model, takes_intrinsics
+from transcg.gated_dfnet import intrinsics_rows
 from transcg.io import atomic_write_png
 from transcg.metrics import METRIC_NAMES, MetricAccumulator
 from transcg.model import DFNet, count_parameters
@@ -130,20 +130,14 @@ def sample_intrinsics(sample: dict) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-def variant_intrinsics(K, batch: int, device="cpu") -> tuple:
-    """``(intrinsics (batch, 4) fx, fy, cx, cy,)`` from a 3×3 ``K`` for a variant network's forward
-    (``transcg.gated_dfnet``); () for ``K`` None (the network's default intrinsics)."""
-    if K is None:
-        return ()
-    row = torch.tensor([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], dtype=torch.float32, device=device)
-    return (row.expand(batch, 4),)
-
-
-def network_predictor(net, variant: bool):
+def network_predictor(net):
     """``predict(rgb, depth, K)`` for :func:`evaluate_predictor` with ``with_intrinsics=True`` from a
-    network module: a variant gets ``K`` (:func:`variant_intrinsics`), DFNet ignores it."""
+    network module: a variant's (:func:`transcg.fast_inference.takes_intrinsics`) gets ``K``,
+    DFNet ignores it."""
+    variant = takes_intrinsics(net)
+
     def predict(rgb, depth, K=None):
-        return net(rgb, depth, *variant_intrinsics(K, len(depth)) if variant else ())
+        return net(rgb, depth, *(intrinsics_rows(K, len(depth)),) if variant and K is not None else ())
 
     return predict
 
@@ -162,13 +156,14 @@ def dfnet_predictor(model: DFNet, precision: str = "fp32", device="cpu", convent
     device = torch.device(device)
     net = build_inference_model(model, precision, device, int8_calibration=int8_calibration)
     official = convention is not None and convention.official
-    variant = isinstance(model, GatedHeightDFNet)
+    variant = takes_intrinsics(net)
 
     def predict(rgb, depth, K=None):
         if official:
             normed = [official_normalise(d.cpu().numpy(), convention) for d in depth]
             depth = torch.from_numpy(np.stack([n[0] for n in normed]))
-        pred = net(rgb.to(device), depth.to(device), *variant_intrinsics(K, len(depth), device) if variant else ())
+        intrinsics = (intrinsics_rows(K, len(depth), device),) if variant and K is not None else ()
+        pred = net(rgb.to(device), depth.to(device), *intrinsics)
         if official:
             pred = torch.stack([official_denormalise(p.float(), lo, hi, convention) for p, (_, lo, hi) in zip(pred, normed)])
         if device.type == "cuda":

@@ -182,6 +182,12 @@ class VariantInference(nn.Module):
         return self.net(rgb, depth.float(), intrinsics, plane)
 
 
+def takes_intrinsics(net: nn.Module) -> bool:
+    """Whether an inference network is a variant's (fp32 :class:`VariantInference` or its int8
+    ``GatedHeightDFNet``), whose forward rays the table plane through the camera's intrinsics."""
+    return isinstance(net, (VariantInference, GatedHeightDFNet))
+
+
 def auto_calibrates(device: str | torch.device = "cpu", compile: bool = False) -> bool:
     """Whether ``precision="auto"`` calibrates int8 for weights that carry no calibration here
     (:func:`resolve_dfnet_path`): where int8 runs and the path without it would be fp32 or winograd

@@ -105,6 +105,13 @@ class GatedHeightConfig:
         return config_from_dict(cls, values, where)
 
 
+def intrinsics_rows(K, batch: int = 1, device="cpu") -> torch.Tensor:
+    """The ``intrinsics`` argument of :meth:`GatedHeightDFNet.forward`: (batch, 4) float32
+    ``fx, fy, cx, cy`` (pixels) of a 3×3 ``K``, the same camera for every image."""
+    row = torch.tensor([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], dtype=torch.float32, device=device)
+    return row.expand(batch, 4)
+
+
 class GatedHeightDFNet(nn.Module):
     """DFNet backbone + transparency gate + height target (see the module docstring).
 

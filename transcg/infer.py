@@ -27,8 +27,8 @@ import torch
 import torch.nn.functional as F
 
 from transcg.convention import InputConvention, official_denormalise, official_normalise, read_convention
-from transcg.fast_inference import VariantInference, build_inference_model, resolve_dfnet_path
-from transcg.gated_dfnet import GatedHeightDFNet
+from transcg.fast_inference import build_inference_model, resolve_dfnet_path, takes_intrinsics
+from transcg.gated_dfnet import intrinsics_rows
 from transcg.geometry import scale_intrinsics
 from transcg.model import DFNet
 from transcg.weights_io import load_dfnet
@@ -209,10 +209,9 @@ class DepthCompleter:
 def _variant_intrinsics(net, K, size, working) -> tuple:
     """``(intrinsics (1, 4),)`` at the working size for a variant network (fp32 or int8) given ``K``
     at ``size``; () otherwise."""
-    if K is None or not isinstance(net, (VariantInference, GatedHeightDFNet)):
+    if K is None or not takes_intrinsics(net):
         return ()
-    K = scale_intrinsics(np.asarray(K, dtype=np.float64), tuple(size), tuple(working))
-    return (torch.tensor([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], dtype=torch.float32),)
+    return (intrinsics_rows(scale_intrinsics(np.asarray(K, dtype=np.float64), tuple(size), tuple(working))),)
 
 
 def _resolve_convention(convention, weights_path, depth_range) -> InputConvention:
