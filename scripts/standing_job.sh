@@ -13,13 +13,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # The data comes in parts (one generation each, another seed: new scenes of the training objects;
-# six parts of 48 samples since session 11, three before: 80 epochs had revisited the same 144),
-# since a finished generation cannot grow; the first part's test split is the run's test split.
+# three parts of 48 samples at first, six from session 11, 24 from session 14: 50 epochs on the six
+# had stopped improving), since a finished generation cannot grow; the first part's test split is the
+# run's test split (the other parts' test scenes hold the novel objects, so they are never trained on).
 DATA=${STANDING_DATA:-data/standing-trials}
 RUN=${STANDING_RUN:-runs/standing}
 SCENES=${STANDING_SCENES:-12}
 PERSPECTIVES=${STANDING_PERSPECTIVES:-2}
-SEEDS=${STANDING_SEEDS:-11 12 13 14 15 16}
+SEEDS=${STANDING_SEEDS:-$(seq -s " " 11 34)}
 PY=.venv/bin/python
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl PYOPENGL_PLATFORM=egl
 
