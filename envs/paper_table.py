@@ -5,7 +5,8 @@ until the table is clear or one object has failed 3 times) for raw, inpainted, D
 (the shipped network and the exact DFNet) and ground-truth depth on the same experiment seeds, on ``opts.engine``, and the ground-truth
 (oracle) row on pybullet too. A depth source whose weights are missing is skipped with the reason.
 The oracle row uses the ``ideal`` camera: it reads only the rendered ground-truth depth, which is
-the same whatever the sensor model, so the stereo/ToF simulation would be wasted time.
+the same whatever the sensor model, so the stereo/ToF simulation would be wasted time; for the same
+reason the rows whose depth never looks at the RGB (raw, inpaint, gt) do not render it.
 
 :func:`markdown_table` and :func:`bar_chart_png` turn the rows into Table V (docs/table_v_sim.md,
 quoted in the README) and a bar chart (success and completion rates with their Wilson 95 %
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.run_trials import TrialsOptions, run_trials
-from grasping.depth_sources import spec_uses_sensor
+from grasping.depth_sources import spec_uses_rgb, spec_uses_sensor
 from grasping.pipeline import GraspPipeline, MissingWeightsError, PipelineConfig
 from grasping.trials import PAPER_SUCCESS_FOOTNOTE, ExperimentRecord, paper_success_cell, phantom_cell, total, write_json
 from transcg.io import atomic_write_bytes, atomic_write_text
@@ -66,7 +67,10 @@ def paper_options(**overrides) -> TrialsOptions:
 
 def _one(opts: TrialsOptions, engine: str, depth: str, progress: bool) -> PaperRow:
     camera = opts.camera if spec_uses_sensor(depth) else "ideal"
-    run = dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera)
+    # a row whose depth never looks at the RGB skips its render (most of a capture), unless an image
+    # log (strips, a Rerun recording) shows it; the attempts are the same either way
+    skip_rgb = opts.skip_rgb or (opts.strip_dir is None and opts.rerun is None and not spec_uses_rgb(depth))
+    run = dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera, skip_rgb=skip_rgb)
     start = time.perf_counter()
     try:
         records = run_trials(run, progress=progress)[depth]

@@ -121,3 +121,22 @@ def test_rows_in_two_processes_match_one_after_another():
 
     assert [r.depth for r in parallel] == ["raw", "gt"]
     assert attempts(parallel) == attempts(serial) and attempts(serial)[0]
+
+
+def test_rows_that_never_look_at_the_rgb_skip_its_render(monkeypatch, tmp_path):
+    import envs.paper_table as paper_table
+
+    seen = {}
+
+    def fake_run_trials(run, progress=True):
+        seen[(run.engine, run.depths[0], run.strip_dir is not None)] = run.skip_rgb
+        return {run.depths[0]: []}
+
+    monkeypatch.setattr(paper_table, "run_trials", fake_run_trials)
+    run_paper(paper_options(experiments=1), depths=("raw", "inpaint", "dfnet", "gt"), progress=False)
+    assert seen == {("mujoco", "raw", False): True, ("mujoco", "inpaint", False): True,
+                    ("mujoco", "dfnet", False): False, ("mujoco", "gt", False): True,
+                    ("pybullet", "gt", False): True}
+    seen.clear()
+    run_paper(paper_options(experiments=1, strip_dir=str(tmp_path)), depths=("raw", "gt"), progress=False)
+    assert not any(seen.values())  # the strips show the RGB
