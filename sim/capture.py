@@ -12,6 +12,11 @@ Seed policy: a capture takes one non-negative integer seed. The path-traced RGB 
 their own keys (the generator from (seed, scene, viewpoint, camera), a robot camera from its episode
 and capture count), so the same seed gives the same bytes.
 
+Still scenes: with ``CaptureConfig.reuse_still_m`` a capture of the state the previous one saw
+keeps its renders and reads the sensor's noise-free signal again with the new seed's noise
+(``ActiveStereoSensor.reread``, ``TimeOfFlightSensor.reread``): the trials re-capture after every
+attempt, and a grasp that closed on nothing has usually moved nothing.
+
 Mitsuba scenes: the RGB and the ground truth are rendered on the lit scene, the IR sensors see the
 scene without the visible lights (``Renderer.mitsuba_scene(..., include_lights=False)``); the
 renderer keeps both loaded, so a state is loaded at most once lit and once unlit.
@@ -58,6 +63,12 @@ class CaptureConfig:
             writes them; they cost a trace and do not change the depth).
         intrinsics: whose colour intrinsics, ``"d435"`` or ``"l515"``; ``None``: the sensor's own
             (``ideal`` stands in for the D435 of the paper's rig).
+        reuse_still_m: when set, a capture of the state the previous capture saw, to within this
+            many metres at every object point (same objects, surroundings and camera pose), keeps
+            that capture's renders (RGB, ground truth, the sensor's noise-free signal) and draws
+            only new sensor noise with its own seed: a real camera facing a still scene sees the
+            same light, and only its noise changes. The grasp trials set 1e-4 (0.1 mm: a failed
+            grasp often touches nothing); ``None`` (the generator's) renders every capture.
     """
 
     sensor: str = "d435"
@@ -67,8 +78,12 @@ class CaptureConfig:
     transport: str = "photon"
     references: bool = False
     intrinsics: str | None = None
+    reuse_still_m: float | None = None
 
     def __post_init__(self) -> None:
+        if self.reuse_still_m is not None and not (np.isfinite(self.reuse_still_m) and self.reuse_still_m >= 0):
+            raise ValueError(f"CaptureConfig.reuse_still_m must be None or a finite distance >= 0 m, got "
+                             f"{self.reuse_still_m!r}")
         for name, allowed in (("sensor", SENSORS), ("quality", QUALITIES), ("transport", TRANSPORTS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"CaptureConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
@@ -123,6 +138,8 @@ class CapturedView:
         references: the sensor's per-pixel references (``CaptureConfig.references``), else ``None``.
         K: 3×3 float64 intrinsics; T_world_cam: 4×4 float64 camera pose.
         timings_s: seconds per stage (``rgb``, ``ground_truth``, ``sensor``).
+        reused: the renders are the previous capture's (``CaptureConfig.reuse_still_m``); only the
+            sensor noise is new.
     """
 
     rgb: np.ndarray | None
@@ -132,6 +149,7 @@ class CapturedView:
     K: np.ndarray
     T_world_cam: np.ndarray
     timings_s: dict = field(default_factory=dict)
+    reused: bool = False
 
     def frame(self, stamp_s: float = 0.0) -> Frame:
         """The view as a device ``Frame``; the ground truth, when rendered, goes to ``extras``
@@ -164,6 +182,8 @@ class SceneCapture:
         self.renderer = renderer or Renderer(RenderConfig(quality=config.quality), objects=objects)
         self.sensor = make_sensor(config)
         self.K = config.K
+        self._still: _Renders | None = None  # the last capture's renders, with reuse_still_m
+        self._radius_m: dict[int, float] = {}
 
     def capture(self, scene, T_world_cam: np.ndarray, seed: int, rgb: bool = True,
                 ground_truth: bool = True) -> CapturedView:
@@ -188,15 +208,72 @@ class SceneCapture:
             timings[stage] = time.perf_counter() - t0
             return out
 
-        image = timed("rgb", self.renderer.render_rgb, scene, T, self.K, size, seed=int(seed) % (1 << 31)) if rgb else None
-        gt = None
-        if ground_truth or self.sensor is None:
-            gt = timed("ground_truth", self.renderer.render_ground_truth, scene, T, self.K, size)
+        still = self._still if self._unmoved(scene, T) else None
+        r = still or _Renders(scene, T)
+        if rgb and r.rgb is None:
+            r.rgb = timed("rgb", self.renderer.render_rgb, scene, T, self.K, size, seed=int(seed) % (1 << 31))
+        if (ground_truth or self.sensor is None) and r.ground_truth is None:
+            r.ground_truth = timed("ground_truth", self.renderer.render_ground_truth, scene, T, self.K, size)
         if self.sensor is None:
-            depth, refs = gt.depth_m, None
+            depth, refs = r.ground_truth.depth_m, None
         else:
-            mi_scene = self.renderer.mitsuba_scene(scene, include_lights=False)  # IR: no visible lights
-            out = timed("sensor", self.sensor.capture, mi_scene, T, self.K, size, int(seed))
+            if still is not None and r.sensor is not None:
+                out = timed("sensor", self.sensor.reread, r.sensor, self.K, size, int(seed))
+            else:
+                mi_scene = self.renderer.mitsuba_scene(scene, include_lights=False)  # IR: no visible lights
+                out = timed("sensor", self.sensor.capture, mi_scene, T, self.K, size, int(seed))
+            r.sensor = out
             depth, refs = out.depth_m, out.references
-        return CapturedView(image, np.asarray(depth, dtype=np.float32), gt if ground_truth else None, refs,
-                            self.K.copy(), T, timings)
+        if self.config.reuse_still_m is not None:
+            self._still = r
+        return CapturedView(r.rgb if rgb else None, np.asarray(depth, dtype=np.float32),
+                            r.ground_truth if ground_truth else None, refs, self.K.copy(), T, timings,
+                            reused=still is not None)
+
+    def _unmoved(self, scene, T_world_cam: np.ndarray) -> bool:
+        """Whether ``scene`` from ``T_world_cam`` is the previous capture's state (``reuse_still_m``)."""
+        last, tol = self._still, self.config.reuse_still_m
+        if tol is None or last is None or not np.array_equal(T_world_cam, last.T_world_cam):
+            return False
+        return scene_motion_m(last.scene, scene, self._object_radius_m) <= tol
+
+    def _object_radius_m(self, object_id: int) -> float:
+        """The farthest mesh vertex from the object's origin (metres)."""
+        if object_id not in self._radius_m:
+            vertices = np.asarray(self.renderer.object_spec(object_id).mesh().vertices)
+            self._radius_m[object_id] = float(np.linalg.norm(vertices, axis=1).max())
+        return self._radius_m[object_id]
+
+
+@dataclass
+class _Renders:
+    """What a capture of one state rendered (``None``: not asked for yet)."""
+
+    scene: object
+    T_world_cam: np.ndarray
+    rgb: np.ndarray | None = None
+    ground_truth: GroundTruth | None = None
+    sensor: object | None = None  # the sensor's SensorOutput, its noise-free signal included
+
+
+def _surroundings(scene) -> tuple:
+    return scene.seed, scene.scene_type, scene.split, scene.table, scene.cover, scene.lights, scene.room
+
+
+def scene_motion_m(before, after, radius_m) -> float:
+    """How far any point of any object moved from scene ``before`` to ``after`` (metres, an upper
+    bound: |Δt| + 2·sin(θ/2)·r per object, θ its rotation angle, r = ``radius_m(object_id)`` the
+    farthest point from its origin); ``inf`` unless both hold the same objects (instance, id, material) in
+    the same surroundings."""
+    if _surroundings(before) != _surroundings(after):
+        return float("inf")
+    a, b = ({o.instance: o for o in s.objects} for s in (before, after))
+    if a.keys() != b.keys() or any((a[k].object_id, a[k].material) != (b[k].object_id, b[k].material) for k in a):
+        return float("inf")
+    worst = 0.0
+    for k, o in a.items():
+        Ta, Tb = np.asarray(o.T_world_obj, dtype=np.float64), np.asarray(b[k].T_world_obj, dtype=np.float64)
+        # |ΔR·p| <= 2·sin(θ/2)·|p| = ‖ΔR‖_F/√2·|p| (no arccos: near θ = 0 it turns rounding into 1e-8 rad)
+        turn = float(np.linalg.norm(Tb[:3, :3] - Ta[:3, :3])) / np.sqrt(2.0)
+        worst = max(worst, float(np.linalg.norm(Tb[:3, 3] - Ta[:3, 3])) + turn * radius_m(o.object_id))
+    return worst

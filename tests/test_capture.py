@@ -144,3 +144,65 @@ def test_ir_points_reach_drjit_aligned_and_unchanged():
     P = to_dr_points(mi, p)
     np.testing.assert_array_equal(np.stack([np.asarray(P.x), np.asarray(P.y), np.asarray(P.z)], 1),
                                   p.astype(np.float32))
+
+
+def _moved(scene, dx_m: float = 0.0, yaw_rad: float = 0.0):
+    """``scene`` with its first object shifted by dx_m along x and turned by yaw_rad about its z."""
+    first = scene.objects[0]
+    T = np.array(first.T_world_obj, dtype=np.float64)
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    T[:3, :3] = T[:3, :3] @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    T[0, 3] += dx_m
+    return dataclasses.replace(scene, objects=(dataclasses.replace(first, T_world_obj=T), *scene.objects[1:]))
+
+
+def test_scene_motion_bounds_every_object_point(scene):
+    from sim.capture import scene_motion_m
+
+    def radius(_):
+        return 0.1
+
+    assert scene_motion_m(scene, scene, radius) == 0.0
+    assert scene_motion_m(scene, _moved(scene, dx_m=2e-5), radius) == pytest.approx(2e-5, abs=1e-12)
+    # a turn of θ moves a point at 0.1 m from the origin by at most 2·0.1·sin(θ/2)
+    assert scene_motion_m(scene, _moved(scene, yaw_rad=1e-3), radius) == pytest.approx(1e-4, rel=1e-5)
+    assert scene_motion_m(scene, dataclasses.replace(scene, objects=scene.objects[1:]), radius) == np.inf
+    table = dataclasses.replace(scene.table, height_m=scene.table.height_m + 0.01)
+    assert scene_motion_m(scene, dataclasses.replace(scene, table=table), radius) == np.inf
+
+
+@pytest.mark.parametrize("sensor", ["d435", "l515"])
+def test_a_still_scene_keeps_its_renders_and_draws_new_noise(scene, T_world_cam, sensor):
+    config = CaptureConfig(sensor=sensor, quality="preview", image_size=SIZE, ir_size=(160, 90), reuse_still_m=1e-4)
+    camera = SceneCapture(config)
+    first = camera.capture(scene, T_world_cam, seed=7)
+    again = camera.capture(_moved(scene, dx_m=5e-5), T_world_cam, seed=8)
+    assert not first.reused and again.reused and set(again.timings_s) == {"sensor"}
+    np.testing.assert_array_equal(again.rgb, first.rgb)
+    np.testing.assert_array_equal(again.ground_truth.depth_m, first.ground_truth.depth_m)
+    both = (first.depth_m > 0) & (again.depth_m > 0)
+    assert both.mean() > 0.5 and not np.array_equal(first.depth_m, again.depth_m)  # new noise, the same scene
+    assert np.median(np.abs(first.depth_m[both] - again.depth_m[both])) < 0.01
+    # the reread is a function of the seed: a fresh camera over the same two states repeats it
+    twin = SceneCapture(config)
+    twin.capture(scene, T_world_cam, seed=7)
+    np.testing.assert_array_equal(twin.capture(_moved(scene, dx_m=5e-5), T_world_cam, seed=8).depth_m, again.depth_m)
+    # moved beyond the tolerance, from another pose, or without reuse: rendered anew
+    assert not camera.capture(_moved(scene, dx_m=2e-4), T_world_cam, seed=9).reused
+    shifted = T_world_cam.copy()
+    shifted[0, 3] += 1e-3
+    assert not camera.capture(_moved(scene, dx_m=2e-4), shifted, seed=9).reused
+    plain = SceneCapture(dataclasses.replace(config, reuse_still_m=None), camera.renderer)
+    plain.capture(scene, T_world_cam, seed=7)
+    assert not plain.capture(scene, T_world_cam, seed=8).reused
+
+
+def test_reuse_needs_a_distance_and_a_reread_needs_a_signal():
+    from sim.sensors import ActiveStereoSensor, SensorOutput, StereoConfig
+
+    for bad in (-1e-4, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="reuse_still_m"):
+            CaptureConfig(reuse_still_m=bad)
+    with pytest.raises(ValueError, match="reread needs"):
+        ActiveStereoSensor(StereoConfig(ir_size=(160, 90))).reread(SensorOutput(np.zeros((36, 64), np.float32)),
+                                                                  np.eye(3), SIZE, 0)

@@ -42,7 +42,7 @@ class SimBackendConfig:
         camera: ``"d435"`` (active stereo), ``"l515"`` (time of flight) or ``"ideal"`` (exact
             depth, no sensor model; cheapest): the dataset generator's sensors
             (:meth:`capture_config`).
-        quality: Mitsuba preset of the RGB (``preview`` 8 spp, ``default`` 12 spp).
+        quality: Mitsuba preset of the RGB (``preview`` 2 spp, ``default`` 4 spp, both denoised).
         image_size: (width, height) of the camera images (``envs.backends.SIM_IMAGE_SIZE``).
         scene_type, split: as ``sim.scene.make_scene`` (train or test objects).
         num_objects: ``None`` = a dataset-like random scene of ``scene_type``; an int or an
@@ -62,6 +62,10 @@ class SimBackendConfig:
         render_rgb: render the camera's RGB; ``False`` captures a black image instead, for depth
             sources that never look at it (the ground truth, the degraded oracles, raw, inpaint):
             the scene, the physics and the depth are the same, the capture several times cheaper.
+        reuse_still_m: a capture after an attempt that moved no object point more than this
+            (metres) keeps the previous capture's renders and draws only new sensor noise
+            (``sim.capture.CaptureConfig.reuse_still_m``: a failed grasp often touches nothing);
+            ``None`` renders every capture.
         settle_s: simulated time the scene settles after each rebuild.
         lost_below_m: an object whose origin drops below this z has left the table.
     """
@@ -83,6 +87,7 @@ class SimBackendConfig:
     execute: ExecuteConfig = field(default_factory=lambda: ExecuteConfig(min_width_m=0.0))
     drop_xyz: tuple | None = (-0.15, 0.40, 0.30)
     render_rgb: bool = True
+    reuse_still_m: float | None = 1e-4
     settle_s: float = 0.3
     lost_below_m: float = -0.03
 
@@ -109,7 +114,8 @@ class SimBackendConfig:
         """The camera: ``camera``'s sensor as the dataset generator builds it, at ``image_size``
         and ``quality`` (no failure-label references: nothing here writes labels)."""
         return CaptureConfig(sensor=self.camera, quality=self.quality,
-                             image_size=(int(self.image_size[0]), int(self.image_size[1])))
+                             image_size=(int(self.image_size[0]), int(self.image_size[1])),
+                             reuse_still_m=self.reuse_still_m)
 
 
 def _box_distance(T_world_obj: np.ndarray, bounds: np.ndarray, p_world: np.ndarray) -> float:

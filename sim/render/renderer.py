@@ -170,6 +170,10 @@ class Renderer:
         lo, hi = self.config.auto_exposure_range
         return float(np.clip(self.config.auto_exposure_target / max(median, 1e-6), lo, hi))
 
+    def object_spec(self, object_id: int):
+        """The object spec the renderer draws ``object_id`` with (its ``objects`` lookup)."""
+        return self._lookup(object_id)
+
     def render_rgb(self, scene, T_world_cam, K, size, seed: int = 0) -> np.ndarray:
         """The colour image of a view: (H, W, 3) uint8 sRGB.
 

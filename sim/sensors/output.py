@@ -43,6 +43,9 @@ class SensorOutput:
         disparity_px: float32 disparity of the left IR image (stereo only; ≤ 0 = invalid).
         K_ir: 3×3 IR intrinsics (stereo only).
         amplitude: H×W float32 return strength (time of flight only).
+        signal: the noise-free signal the depth was read from, for the sensor's ``reread`` (stereo:
+            the left and right IR radiance, float64 at IR resolution; time of flight: the per-pixel
+            optical range in metres and return strength, float64, flat).
     """
 
     depth_m: np.ndarray
@@ -53,6 +56,7 @@ class SensorOutput:
     disparity_px: np.ndarray | None = None
     K_ir: np.ndarray | None = None
     amplitude: np.ndarray | None = None
+    signal: tuple | None = None
 
 
 def check_capture_args(scene, T_world_cam, K, size, seed) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:

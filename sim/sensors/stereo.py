@@ -231,20 +231,34 @@ class ActiveStereoSensor:
         T_world_cam, K, size = check_capture_args(scene, T_world_cam, K, size, seed)
         rng = np.random.default_rng(seed)
         left, right, timings = self.render_ir(scene, T_world_cam, rng)
-        t0 = time.perf_counter()
-        ir_l, ir_r = self.expose(left, right, rng)
-        disp, depth_ir = self.match(ir_l, ir_r)
-        timings["matching"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        depth = reproject_depth(depth_ir, self.config.K_ir, self.config.T_color_left, K, size)
-        timings["reprojection"] = time.perf_counter() - t0
         refs = None
         if self.config.references:
             t0 = time.perf_counter()
             refs = trace_references(scene, T_world_cam, K, size)
             timings["references"] = time.perf_counter() - t0
+        return self._read((left, right), K, size, rng, refs, timings)
+
+    def reread(self, previous: SensorOutput, K: np.ndarray, size: tuple[int, int], seed: int) -> SensorOutput:
+        """Another frame of the scene ``previous`` saw, with new noise: its IR radiance (``signal``)
+        exposed and matched again with the rng of ``seed``; the references are ``previous``'s.
+        What a real D435 gives when nothing in front of it moved: the same light, new shot noise."""
+        if previous.signal is None or len(previous.signal) != 2:
+            raise ValueError("reread needs a previous ActiveStereoSensor capture (its signal is the IR radiance)")
+        return self._read(previous.signal, np.asarray(K, dtype=np.float64), size, np.random.default_rng(seed),
+                          previous.references, {})
+
+    def _read(self, radiance: tuple, K: np.ndarray, size: tuple[int, int], rng: np.random.Generator,
+              refs, timings: dict) -> SensorOutput:
+        """Exposure, noise, matching and re-projection of the IR radiance (the capture's last stages)."""
+        t0 = time.perf_counter()
+        ir_l, ir_r = self.expose(*radiance, rng)
+        disp, depth_ir = self.match(ir_l, ir_r)
+        timings["matching"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        depth = reproject_depth(depth_ir, self.config.K_ir, self.config.T_color_left, K, size)
+        timings["reprojection"] = time.perf_counter() - t0
         return SensorOutput(depth_m=depth, references=refs, timings_s=timings, ir_left=ir_l, ir_right=ir_r,
-                            disparity_px=disp, K_ir=self.config.K_ir)
+                            disparity_px=disp, K_ir=self.config.K_ir, signal=tuple(radiance))
 
 
 def _shift_right(img: np.ndarray, k: int) -> np.ndarray:

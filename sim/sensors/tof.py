@@ -142,6 +142,27 @@ class TimeOfFlightSensor:
         total = np.bincount(pix, weights=s_b, minlength=w * h)
         rng_pix = np.bincount(pix, weights=s_b * r_b, minlength=w * h) / np.maximum(total, 1e-30)
         amp = total / (s * s)
+        timings = {"tracing": time.perf_counter() - t0}
+        refs = None
+        if c.references:
+            t0 = time.perf_counter()
+            refs = trace_references(scene, T_world_cam, K, size)
+            timings["references"] = time.perf_counter() - t0
+        return self._read((rng_pix, amp), K, size, seed, refs, timings)
+
+    def reread(self, previous: SensorOutput, K: np.ndarray, size: tuple[int, int], seed: int) -> SensorOutput:
+        """Another frame of the scene ``previous`` saw, with new noise: its per-pixel range and
+        strength (``signal``) read again with the noise of ``seed``; the references are ``previous``'s."""
+        if previous.signal is None or len(previous.signal) != 2:
+            raise ValueError("reread needs a previous TimeOfFlightSensor capture (its signal is range and strength)")
+        return self._read(previous.signal, np.asarray(K, dtype=np.float64), size, seed, previous.references, {})
+
+    def _read(self, signal: tuple, K: np.ndarray, size: tuple[int, int], seed: int, refs, timings: dict) -> SensorOutput:
+        """The depth frame of a per-pixel range and strength: shot noise, the signal and range cuts,
+        range to z-depth."""
+        c = self.config
+        w, h = size
+        rng_pix, amp = signal
         gen = np.random.default_rng(seed)
         noisy = rng_pix + gen.standard_normal(w * h) * c.noise_1m_m / np.sqrt(np.maximum(amp, 1e-12))
         ok = (amp >= c.min_signal) & (rng_pix >= c.min_range_m) & (rng_pix <= c.max_range_m)
@@ -149,11 +170,5 @@ class TimeOfFlightSensor:
         yc = (np.arange(h) - K[1, 2]) / K[1, 1]
         cos_z = 1.0 / np.sqrt(1.0 + xc[None, :] ** 2 + yc[:, None] ** 2)
         depth = np.where(ok.reshape(h, w), np.clip(noisy.reshape(h, w), 0.0, None) * cos_z, 0.0).astype(np.float32)
-        timings = {"tracing": time.perf_counter() - t0}
-        refs = None
-        if c.references:
-            t0 = time.perf_counter()
-            refs = trace_references(scene, T_world_cam, K, size)
-            timings["references"] = time.perf_counter() - t0
         return SensorOutput(depth_m=depth, references=refs, timings_s=timings,
-                            amplitude=amp.reshape(h, w).astype(np.float32))
+                            amplitude=amp.reshape(h, w).astype(np.float32), signal=(rng_pix, amp))
