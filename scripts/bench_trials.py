@@ -3,18 +3,22 @@
 
     python scripts/bench_trials.py [--experiments 1] [--num-objects 3] [--depth inpaint]
                                    [--camera d435] [--quality preview] [--engine mujoco] [--seed 0]
+                                   [--render-every-capture]
 
 Runs the trials' protocol (``grasping.trials.run_experiment`` on the sim backend, as
 ``scripts/grasp_trials.py`` does) with a clock around each stage: the scene build of an
 experiment (``reset``), the camera's capture (its RGB, ground truth and depth-sensor stages), the
 planning (depth source, cloud, detector, selection) and the motion and physics of the attempt.
 Wall-clock and process CPU seconds (all threads of this process: on a shared machine the CPU
-time is the steadier figure) per attempt; prints a table, then one JSON line.
+time is the steadier figure) per attempt; prints a table, then one JSON line. A capture of a
+scene the last attempt did not move keeps the previous renders (``SimBackendConfig.reuse_still_m``);
+``--render-every-capture`` renders each one, for the ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -42,6 +46,7 @@ class StageClock:
 
     def __init__(self):
         self.wall, self.cpu = defaultdict(float), defaultdict(float)
+        self.captures = self.reused = 0
 
     def wrap(self, stage: str, fn):
         def timed(*args, **kwargs):
@@ -79,6 +84,8 @@ def _instrument_capture(camera, clock: StageClock) -> None:
         clock.cpu["capture"] += time.process_time() - c
         for stage, secs in view.timings_s.items():
             clock.wall[f"capture.{stage}"] += secs
+        clock.captures += 1
+        clock.reused += view.reused
         return view
 
     camera.capture = capture
@@ -96,6 +103,8 @@ def run(args) -> dict:
     pipeline = GraspPipeline(PipelineConfig(depth=args.depth, detector=opts.detector))
     attempts, start = 0, time.perf_counter()
     with make_trials_backend(opts) as backend:
+        if args.render_every_capture:  # the capture before still scenes kept their renders
+            backend.camera.config = dataclasses.replace(backend.camera.config, reuse_still_m=None)
         _instrument_capture(backend.camera, clock)
         backend.attempt = clock.wrap("motion_physics", backend.attempt)
         pipeline.reachable = getattr(backend, "reachable", None)
@@ -107,11 +116,13 @@ def run(args) -> dict:
     wall = time.perf_counter() - start
     n = max(attempts, 1)
     return {"cpu": _cpu_model(), "load_avg_1min": round(os.getloadavg()[0], 1), "attempts": attempts,
+            "captures": clock.captures, "captures_reused": clock.reused,
             "wall_s": round(wall, 1), "per_attempt_wall_s": {k: round(v / n, 3) for k, v in sorted(clock.wall.items())},
             "per_attempt_cpu_s": {k: round(v / n, 3) for k, v in sorted(clock.cpu.items())},
             "config": {"camera": args.camera, "quality": args.quality, "engine": args.engine, "depth": args.depth,
                        "image_size": list(args.image_size), "num_objects": args.num_objects,
-                       "experiments": args.experiments, "seed": args.seed}}
+                       "experiments": args.experiments, "seed": args.seed,
+                       "render_every_capture": args.render_every_capture}}
 
 
 @cli_errors
@@ -128,8 +139,11 @@ def main(argv=None) -> dict:
     p.add_argument("--engine", default="mujoco", choices=["mujoco", "pybullet"])
     p.add_argument("--image-size", type=image_size, default=SIM_IMAGE_SIZE)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--render-every-capture", action="store_true",
+                   help="render every capture, even of a scene the last attempt did not move (the old capture)")
     result = run(p.parse_args(argv))
-    print(f"{result['attempts']} attempts, {result['wall_s']} s wall, load {result['load_avg_1min']} ({result['cpu']})")
+    print(f"{result['attempts']} attempts, {result['captures']} captures ({result['captures_reused']} of a still "
+          f"scene), {result['wall_s']} s wall, load {result['load_avg_1min']} ({result['cpu']})")
     print(f"{'stage':<24} {'wall s/attempt':>15} {'cpu s/attempt':>14}")
     for stage, secs in result["per_attempt_wall_s"].items():
         cpu = result["per_attempt_cpu_s"].get(stage)
