@@ -451,3 +451,6 @@ def test_training_lineage_counts_every_run_a_weights_file_continues(tmp_path):
     assert [(s.get("epochs"), s.get("optimizer_steps"), s.get("wall_hours")) for s in stages[1:]] == [(3, 30, 0.3),
                                                                                                       (2, 10, 0.2)]
     assert lineage_totals(stages) == {"epochs": 15, "optimizer_steps": 140, "wall_hours": 1.5}
+    (tmp_path / "a" / "log.csv").unlink()  # a stage whose log is gone cannot be counted: an error, not 0
+    with pytest.raises(ValueError, match="log.csv is gone"):
+        training_lineage(tmp_path / "b" / "best.safetensors", renamed={"moved/dfnet.safetensors": start})

@@ -58,7 +58,8 @@ def training_lineage(weights, renamed: dict | None = None, max_stages: int = 16)
         weights: the ``.safetensors`` file at the end of the chain.
         renamed: ``{recorded path: path now}`` for weights moved since a run recorded them.
     Raises:
-        ValueError: a chain longer than ``max_stages`` (a loop) or an ``init_weights`` file that is gone.
+        ValueError: a chain longer than ``max_stages`` (a loop), an ``init_weights`` file that is
+            gone, or a run whose ``log.csv`` is.
     """
     from transcg.weights_io import weights_config  # weights_io imports torch: only when asked
 
@@ -76,6 +77,9 @@ def training_lineage(weights, renamed: dict | None = None, max_stages: int = 16)
             break
         config, epoch = meta["train_config"], int(meta["epoch"])
         rows = [r for r in read_log(config["out_dir"]) if int(r["epoch"]) <= epoch]
+        if not rows:  # counted as 0 epochs, the card's totals would be silently short
+            raise ValueError(f"training lineage of {weights}: {path} comes from the run {config['out_dir']}, whose "
+                             f"log.csv is gone or has no epoch up to {epoch}; its steps and hours cannot be counted")
         init = config.get("init_weights") or None
         stages.append({"weights": str(path), "run": config["out_dir"], "chosen_epoch": epoch, "epochs": len(rows),
                        "optimizer_steps": sum(int(r.get("steps") or 0) for r in rows),
