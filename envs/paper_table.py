@@ -69,7 +69,7 @@ def _one(opts: TrialsOptions, engine: str, depth: str, progress: bool) -> PaperR
     camera = opts.camera if spec_uses_sensor(depth) else "ideal"
     # a row whose depth never looks at the RGB skips its render (most of a capture), unless an image
     # log (strips, a Rerun recording) shows it; the attempts are the same either way
-    skip_rgb = opts.skip_rgb or (opts.strip_dir is None and opts.rerun is None and not spec_uses_rgb(depth))
+    skip_rgb = opts.strip_dir is None and opts.rerun is None and not spec_uses_rgb(depth)
     run = dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera, skip_rgb=skip_rgb)
     start = time.perf_counter()
     try:

@@ -75,6 +75,9 @@ class TrialsOptions:
     planner: dict = field(default_factory=dict)
     #: sim: after a close on nothing, a guarded retry up to this much deeper (``ExecuteConfig.guarded_retry_m``); None: Table V's
     guarded_retry_m: float | None = None
+    #: sim: render every capture, even of a scene the last attempt left still (default: keep the renders,
+    #: draw new sensor noise; ``SimBackendConfig.reuse_still_m``)
+    render_every_capture: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -88,6 +91,8 @@ class TrialsOptions:
         if self.detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
         check_planner_options(self.planner)
+        if self.render_every_capture and self.backend != "sim":
+            raise ValueError("--render-every-capture applies to the sim backend (a real camera always captures)")
         if self.guarded_retry_m is not None:
             if self.backend != "sim":
                 raise ValueError("--guarded-retry needs the sim backend (the real arm offers no guarded move yet)")
@@ -139,7 +144,8 @@ def make_trials_backend(opts: TrialsOptions):
                                 image_size=tuple(opts.image_size), scene_type="cluttered", split=opts.split,
                                 num_objects=opts.num_objects, objects_dir=opts.objects_dir, mesh_scale=opts.mesh_scale,
                                 drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb,
-                                guarded_retry_m=opts.guarded_retry_m)[0]
+                                guarded_retry_m=opts.guarded_retry_m,
+                                **({"reuse_still_m": None} if opts.render_every_capture else {}))[0]
 
 
 def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,

@@ -18,7 +18,6 @@ scene the last attempt did not move keeps the previous renders (``SimBackendConf
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -98,13 +97,11 @@ def run(args) -> dict:
 
     opts = TrialsOptions(experiments=args.experiments, num_objects=args.num_objects, seed=args.seed,
                          depths=(args.depth,), camera=args.camera, quality=args.quality, engine=args.engine,
-                         image_size=tuple(args.image_size))
+                         image_size=tuple(args.image_size), render_every_capture=args.render_every_capture)
     clock = StageClock()
     pipeline = GraspPipeline(PipelineConfig(depth=args.depth, detector=opts.detector))
     attempts, start = 0, time.perf_counter()
     with make_trials_backend(opts) as backend:
-        if args.render_every_capture:  # the capture before still scenes kept their renders
-            backend.camera.config = dataclasses.replace(backend.camera.config, reuse_still_m=None)
         _instrument_capture(backend.camera, clock)
         backend.attempt = clock.wrap("motion_physics", backend.attempt)
         pipeline.reachable = getattr(backend, "reachable", None)

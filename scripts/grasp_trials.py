@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guarded-retry", type=float, default=None, metavar="M",
                    help="sim: after a close on nothing, open and approach up to M metres deeper, stopping at the "
                         "gripper's first contact, and close again (docs/trials.md#planner-options); default: one close")
+    p.add_argument("--render-every-capture", action="store_true",
+                   help="sim: render every capture anew, even after an attempt that moved nothing (default: such a "
+                   "capture keeps the last renders and draws new sensor noise; docs/sensors.md)")
     p.add_argument("--device", help="torch device of DFNet, the learned detector and plug-ins: cpu, cuda, cuda:1 "
                    "(default: CUDA when available, else CPU)")
     p.add_argument("--on-plugin-error", default="continue", choices=("continue", "stop"),
@@ -128,7 +131,7 @@ def options_from_args(args):
         strip_dir=args.strip, rerun=args.rerun,
         on_plugin_error=args.on_plugin_error, device=args.device, drop_xyz=args.drop_xyz, home_joints=args.home_joints,
         tracker_pose=args.tracker_pose, planner=parse_planner_options(args.planner),
-        guarded_retry_m=args.guarded_retry)
+        guarded_retry_m=args.guarded_retry, render_every_capture=args.render_every_capture)
 
 
 @cli_errors
@@ -198,7 +201,7 @@ def paper_main(args) -> dict:
                          dfnet_weights=args.dfnet_weights, detector=args.detector,
                          detector_weights=args.detector_weights, device=args.device,
                          on_plugin_error=args.on_plugin_error, planner=parse_planner_options(args.planner),
-                         guarded_retry_m=args.guarded_retry)
+                         guarded_retry_m=args.guarded_retry, render_every_capture=args.render_every_capture)
     start = time.perf_counter()
     rows = run_paper(opts, depths=PAPER_DEPTHS + plugins, progress=not args.no_progress, workers=args.workers)
     wall = round(time.perf_counter() - start, 1)

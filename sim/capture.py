@@ -10,10 +10,12 @@ settings, so the trials and the grasp scripts see the sensor the dataset (and DF
 Seed policy: a capture takes one non-negative integer seed. The path-traced RGB uses it modulo
 2**31 (Mitsuba's sampler seeds are 32-bit), the sensor model the seed itself. Callers derive it from
 their own keys (the generator from (seed, scene, viewpoint, camera), a robot camera from its episode
-and capture count), so the same seed gives the same bytes.
+and capture count), so the same seed gives the same bytes (with ``reuse_still_m``, the same
+sequence of captures since the last ``forget`` does).
 
 Still scenes: with ``CaptureConfig.reuse_still_m`` a capture of the state the previous one saw
-keeps its renders and reads the sensor's noise-free signal again with the new seed's noise
+keeps its renders (the RGB, the ground truth and the sensor's light transport, Monte Carlo sample
+included) and reads the sensor's signal again with the new seed's noise
 (``ActiveStereoSensor.reread``, ``TimeOfFlightSensor.reread``): the trials re-capture after every
 attempt, and a grasp that closed on nothing has usually moved nothing.
 
@@ -24,6 +26,7 @@ renderer keeps both loaded, so a state is loaded at most once lit and once unlit
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -63,12 +66,14 @@ class CaptureConfig:
             writes them; they cost a trace and do not change the depth).
         intrinsics: whose colour intrinsics, ``"d435"`` or ``"l515"``; ``None``: the sensor's own
             (``ideal`` stands in for the D435 of the paper's rig).
-        reuse_still_m: when set, a capture of the state the previous capture saw, to within this
-            many metres at every object point (same objects, surroundings and camera pose), keeps
-            that capture's renders (RGB, ground truth, the sensor's noise-free signal) and draws
-            only new sensor noise with its own seed: a real camera facing a still scene sees the
-            same light, and only its noise changes. The grasp trials set 1e-4 (0.1 mm: a failed
-            grasp often touches nothing); ``None`` (the generator's) renders every capture.
+        reuse_still_m: when set, a capture of the state the previous capture rendered, to within
+            this many metres at every object point (same objects, surroundings and camera pose),
+            keeps that capture's renders (RGB, ground truth, the sensor's light transport with its
+            Monte Carlo sample) and draws only new sensor noise with its own seed: a real camera
+            facing a still scene sees the same light, and only its noise changes.
+            ``envs.backends.sim.SimBackendConfig`` (the trials, the env, the sweep) sets 1e-4
+            (0.1 mm: a failed grasp often touches nothing); ``None`` (the generator's) renders
+            every capture.
     """
 
     sensor: str = "d435"
@@ -138,8 +143,8 @@ class CapturedView:
         references: the sensor's per-pixel references (``CaptureConfig.references``), else ``None``.
         K: 3×3 float64 intrinsics; T_world_cam: 4×4 float64 camera pose.
         timings_s: seconds per stage (``rgb``, ``ground_truth``, ``sensor``).
-        reused: the renders are the previous capture's (``CaptureConfig.reuse_still_m``); only the
-            sensor noise is new.
+        reused: the state is the one a previous capture rendered (``CaptureConfig.reuse_still_m``):
+            its renders were kept (what it had not rendered is rendered now) and the sensor noise is new.
     """
 
     rgb: np.ndarray | None
@@ -209,7 +214,7 @@ class SceneCapture:
             return out
 
         still = self._still if self._unmoved(scene, T) else None
-        r = still or _Renders(scene, T)
+        r = still or _Renders(scene, T.copy())
         if rgb and r.rgb is None:
             r.rgb = timed("rgb", self.renderer.render_rgb, scene, T, self.K, size, seed=int(seed) % (1 << 31))
         if (ground_truth or self.sensor is None) and r.ground_truth is None:
@@ -224,11 +229,19 @@ class SceneCapture:
                 out = timed("sensor", self.sensor.capture, mi_scene, T, self.K, size, int(seed))
             r.sensor = out
             depth, refs = out.depth_m, out.references
+        image, gt = r.rgb, r.ground_truth
         if self.config.reuse_still_m is not None:
+            # the kept renders stay the cache's own: a caller editing a frame in place must not edit the next one
             self._still = r
-        return CapturedView(r.rgb if rgb else None, np.asarray(depth, dtype=np.float32),
-                            r.ground_truth if ground_truth else None, refs, self.K.copy(), T, timings,
+            image, gt, refs, depth = _copied(image), _copied(gt), _copied(refs), np.array(depth, dtype=np.float32)
+        return CapturedView(image if rgb else None, np.asarray(depth, dtype=np.float32),
+                            gt if ground_truth else None, refs, self.K.copy(), T, timings,
                             reused=still is not None)
+
+    def forget(self) -> None:
+        """Drop the kept renders (``reuse_still_m``): the next capture renders. A new episode calls
+        it, so that its first frame is the same whatever the camera saw before."""
+        self._still = None
 
     def _unmoved(self, scene, T_world_cam: np.ndarray) -> bool:
         """Whether ``scene`` from ``T_world_cam`` is the previous capture's state (``reuse_still_m``)."""
@@ -254,6 +267,18 @@ class _Renders:
     rgb: np.ndarray | None = None
     ground_truth: GroundTruth | None = None
     sensor: object | None = None  # the sensor's SensorOutput, its noise-free signal included
+
+
+def _copied(x):
+    """A copy of an array, or of a dataclass with its array fields (and dicts of arrays) copied;
+    ``None`` stays ``None``."""
+    if x is None or isinstance(x, np.ndarray):
+        return None if x is None else x.copy()
+    def one(v):
+        if isinstance(v, np.ndarray):
+            return v.copy()
+        return {k: np.array(a) if isinstance(a, np.ndarray) else a for k, a in v.items()} if isinstance(v, dict) else v
+    return dataclasses.replace(x, **{f.name: one(getattr(x, f.name)) for f in dataclasses.fields(x)})
 
 
 def _surroundings(scene) -> tuple:

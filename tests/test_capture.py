@@ -195,6 +195,35 @@ def test_a_still_scene_keeps_its_renders_and_draws_new_noise(scene, T_world_cam,
     plain = SceneCapture(dataclasses.replace(config, reuse_still_m=None), camera.renderer)
     plain.capture(scene, T_world_cam, seed=7)
     assert not plain.capture(scene, T_world_cam, seed=8).reused
+    camera.capture(scene, T_world_cam, seed=7)
+    camera.forget()  # a new episode: the next capture renders
+    assert not camera.capture(scene, T_world_cam, seed=7).reused
+
+
+def test_a_reused_capture_renders_what_it_lacked_and_owns_its_arrays(scene, T_world_cam):
+    camera = SceneCapture(CaptureConfig(sensor="ideal", quality="preview", image_size=SIZE, reuse_still_m=1e-4))
+    first = camera.capture(scene, T_world_cam, seed=7, rgb=False)
+    again = camera.capture(scene, T_world_cam, seed=8)
+    assert first.rgb is None and again.reused and "rgb" in again.timings_s and again.rgb.any()
+    kept = again.rgb.copy(), again.depth_m.copy()
+    again.rgb[:] = 0  # a caller drawing on its frame, or editing the depth, edits its own copy
+    again.depth_m[:] = -1.0
+    last = camera.capture(scene, T_world_cam, seed=9)
+    assert last.reused and "rgb" not in last.timings_s
+    np.testing.assert_array_equal(last.rgb, kept[0])
+    np.testing.assert_array_equal(last.depth_m, kept[1])
+
+
+def test_a_new_episode_at_the_same_seed_repeats_its_first_frame():
+    """SimBackend.reset forgets the kept renders: a D435 reread of the last episode's state
+    would draw its noise differently from the capture of a fresh episode."""
+    from envs.backends.sim import SimBackend, SimBackendConfig
+
+    backend = SimBackend(SimBackendConfig(camera="d435", image_size=(160, 90), num_objects=1, render_rgb=False))
+    backend.reset(5)
+    first = backend.capture()
+    backend.reset(5)
+    np.testing.assert_array_equal(backend.capture().depth_m, first.depth_m)
 
 
 def test_reuse_needs_a_distance_and_a_reread_needs_a_signal():
@@ -206,3 +235,9 @@ def test_reuse_needs_a_distance_and_a_reread_needs_a_signal():
     with pytest.raises(ValueError, match="reread needs"):
         ActiveStereoSensor(StereoConfig(ir_size=(160, 90))).reread(SensorOutput(np.zeros((36, 64), np.float32)),
                                                                   np.eye(3), SIZE, 0)
+    from sim.sensors import TimeOfFlightSensor, ToFConfig
+
+    flat = np.ones(64 * 36)
+    with pytest.raises(ValueError, match="previous capture is 64×36"):
+        TimeOfFlightSensor(ToFConfig()).reread(SensorOutput(np.zeros((36, 64), np.float32), signal=(flat, flat)),
+                                               np.eye(3), (36, 64), 0)

@@ -140,3 +140,18 @@ def test_rows_that_never_look_at_the_rgb_skip_its_render(monkeypatch, tmp_path):
     seen.clear()
     run_paper(paper_options(experiments=1, strip_dir=str(tmp_path)), depths=("raw", "gt"), progress=False)
     assert not any(seen.values())  # the strips show the RGB
+    run_paper(paper_options(experiments=1, rerun=str(tmp_path / "t.rrd")), depths=("raw",), progress=False)
+    assert not any(seen.values())  # so does a Rerun recording
+
+
+def test_render_every_capture_turns_the_reuse_off_in_sim_only(monkeypatch):
+    import envs.run_trials as run_trials_module
+    from envs.run_trials import TrialsOptions, make_trials_backend
+
+    built = []
+    monkeypatch.setattr(run_trials_module, "backend_from_options", lambda name, **kw: built.append(kw) or (None,))
+    make_trials_backend(TrialsOptions(depths=("raw",)))
+    make_trials_backend(TrialsOptions(depths=("raw",), render_every_capture=True))
+    assert "reuse_still_m" not in built[0] and built[1]["reuse_still_m"] is None
+    with pytest.raises(ValueError, match="render-every-capture"):
+        TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", render_every_capture=True)

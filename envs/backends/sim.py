@@ -214,6 +214,7 @@ class SimBackend:
     def reset(self, seed: int) -> None:
         """A new settled scene from ``seed`` (same seed -> same scene, frames and physics)."""
         self._seed, self._builds, self._moved = int(seed), 0, True
+        self.camera.forget()  # a new episode's first frame does not depend on the one before
         self.scene = self._make_scene(seed)
         self._all = tuple(o.instance for o in self.scene.objects)
         self._build(self.scene)

@@ -43,9 +43,10 @@ class SensorOutput:
         disparity_px: float32 disparity of the left IR image (stereo only; ≤ 0 = invalid).
         K_ir: 3×3 IR intrinsics (stereo only).
         amplitude: H×W float32 return strength (time of flight only).
-        signal: the noise-free signal the depth was read from, for the sensor's ``reread`` (stereo:
-            the left and right IR radiance, float64 at IR resolution; time of flight: the per-pixel
-            optical range in metres and return strength, float64, flat).
+        signal: what the depth was read from before the sensor noise, for the sensor's ``reread``
+            (stereo: the left and right IR radiance, float64 at IR resolution, the render's Monte
+            Carlo sample included; time of flight: the per-pixel optical range in metres and return
+            strength, float64, flat, H·W each).
     """
 
     depth_m: np.ndarray

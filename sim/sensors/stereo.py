@@ -244,6 +244,9 @@ class ActiveStereoSensor:
         What a real D435 gives when nothing in front of it moved: the same light, new shot noise."""
         if previous.signal is None or len(previous.signal) != 2:
             raise ValueError("reread needs a previous ActiveStereoSensor capture (its signal is the IR radiance)")
+        if previous.depth_m.shape != (size[1], size[0]):
+            raise ValueError(f"reread at size {tuple(size)}, but the previous capture is "
+                             f"{previous.depth_m.shape[1]}×{previous.depth_m.shape[0]}")
         return self._read(previous.signal, np.asarray(K, dtype=np.float64), size, np.random.default_rng(seed),
                           previous.references, {})
 

@@ -155,6 +155,9 @@ class TimeOfFlightSensor:
         strength (``signal``) read again with the noise of ``seed``; the references are ``previous``'s."""
         if previous.signal is None or len(previous.signal) != 2:
             raise ValueError("reread needs a previous TimeOfFlightSensor capture (its signal is range and strength)")
+        if previous.depth_m.shape != (size[1], size[0]):
+            raise ValueError(f"reread at size {tuple(size)}, but the previous capture is "
+                             f"{previous.depth_m.shape[1]}×{previous.depth_m.shape[0]}")
         return self._read(previous.signal, np.asarray(K, dtype=np.float64), size, seed, previous.references, {})
 
     def _read(self, signal: tuple, K: np.ndarray, size: tuple[int, int], seed: int, refs, timings: dict) -> SensorOutput:
