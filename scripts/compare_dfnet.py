@@ -63,13 +63,30 @@ def _score(predict, frames, margin: float) -> dict:
             "frames": len(frames)}
 
 
-def _predictor(path: Path):
+#: ``--flip``: score the network on the image and its mirror image as well, combined per pixel by
+#: the mean or by the deeper (farther from the camera) of the two predictions
+FLIPS = ("off", "mean", "deeper")
+
+
+def _predictor(path: Path, flip: str = "off"):
     model = load_dfnet(path).eval()
 
     @torch.no_grad()
+    def once(batch, mirrored: bool):
+        if mirrored:  # the mirror image's camera: cx about the image's centre column
+            width = batch["depth"].shape[-1]
+            batch = {**batch, "rgb": batch["rgb"].flip(-1), "depth": batch["depth"].flip(-1),
+                     "cx": (width - 1) - batch["cx"]}
+        out = model(batch["rgb"], batch["depth"], **model_inputs(model, batch))[0].float()
+        return out.flip(-1) if mirrored else out
+
     def predict(f):
-        batch = {k: v[None] for k, v in f.items()}
-        return model(batch["rgb"], batch["depth"], **model_inputs(model, batch))[0].float()
+        # (no fitted plane: one fitted to the depth would not fit its mirror image; the network fits its own)
+        batch = {k: v[None] for k, v in f.items() if k not in ("plane", "plane_ok")}
+        if flip == "off":
+            return once(batch, False)
+        a, b = once(batch, False), once(batch, True)
+        return 0.5 * (a + b) if flip == "mean" else torch.maximum(a, b)
 
     return predict
 
@@ -87,13 +104,16 @@ def main(argv=None) -> None:
     p.add_argument("--max-samples", type=int, default=None)
     p.add_argument("--margin", type=float, default=0.01, help="metres by which an error must exceed raw's")
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--flip", default="off", choices=FLIPS,
+                   help="also predict on the mirror image and combine per pixel: mean, or the deeper of the two")
     args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     frames = _frames(args)
     rows = {"raw": _score(lambda f: f["depth"], frames, args.margin)}
     for path in args.weights:
-        rows[str(path)] = _score(_predictor(path), frames, args.margin)
+        rows[str(path) + ("" if args.flip == "off" else f" (flip {args.flip})")] = _score(
+            _predictor(path, args.flip), frames, args.margin)
     print(f"{'depth':<48} {'glass RMSE':>10} {'glass MAE':>9} {'whole RMSE':>10} {'worse>raw':>9} {'off glass':>9}"
           f" | phantoms: {'glass':>6} {'ring':>6} {'else':>6}")
     for name, r in rows.items():
