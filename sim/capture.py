@@ -26,7 +26,7 @@ renderer keeps both loaded, so a state is loaded at most once lit and once unlit
 
 from __future__ import annotations
 
-import dataclasses
+import copy
 import time
 from dataclasses import dataclass, field
 
@@ -233,7 +233,7 @@ class SceneCapture:
         if self.config.reuse_still_m is not None:
             # the kept renders stay the cache's own: a caller editing a frame in place must not edit the next one
             self._still = r
-            image, gt, refs, depth = _copied(image), _copied(gt), _copied(refs), np.array(depth, dtype=np.float32)
+            image, gt, refs, depth = copy.deepcopy((image, gt, refs, depth))
         return CapturedView(image if rgb else None, np.asarray(depth, dtype=np.float32),
                             gt if ground_truth else None, refs, self.K.copy(), T, timings,
                             reused=still is not None)
@@ -266,19 +266,7 @@ class _Renders:
     T_world_cam: np.ndarray
     rgb: np.ndarray | None = None
     ground_truth: GroundTruth | None = None
-    sensor: object | None = None  # the sensor's SensorOutput, its noise-free signal included
-
-
-def _copied(x):
-    """A copy of an array, or of a dataclass with its array fields (and dicts of arrays) copied;
-    ``None`` stays ``None``."""
-    if x is None or isinstance(x, np.ndarray):
-        return None if x is None else x.copy()
-    def one(v):
-        if isinstance(v, np.ndarray):
-            return v.copy()
-        return {k: np.array(a) if isinstance(a, np.ndarray) else a for k, a in v.items()} if isinstance(v, dict) else v
-    return dataclasses.replace(x, **{f.name: one(getattr(x, f.name)) for f in dataclasses.fields(x)})
+    sensor: object | None = None  # the sensor's SensorOutput, its signal included (for reread)
 
 
 def _surroundings(scene) -> tuple:

@@ -78,3 +78,13 @@ def check_capture_args(scene, T_world_cam, K, size, seed) -> tuple[np.ndarray, n
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     return T, K, (int(size[0]), int(size[1]))
+
+
+def check_reread_args(previous: SensorOutput, size, needs: str) -> None:
+    """Validate a sensor's ``reread`` arguments: ``previous`` carries its two-part signal (``needs``
+    names it, for the error) and was captured at the colour size ``size`` = (w, h)."""
+    if previous.signal is None or len(previous.signal) != 2:
+        raise ValueError(f"reread needs a previous {needs}")
+    if previous.depth_m.shape != (size[1], size[0]):
+        raise ValueError(f"reread at size {tuple(size)}, but the previous capture is "
+                         f"{previous.depth_m.shape[1]}×{previous.depth_m.shape[0]}")

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from sim.sensors import ir_transport
-from sim.sensors.output import SensorOutput, check_capture_args
+from sim.sensors.output import SensorOutput, check_capture_args, check_reread_args
 from sim.sensors.pattern import box_prefilter, make_dot_pattern
 from sim.sensors.references import trace_references
 from sim.sensors.reproject import reproject_depth
@@ -242,11 +242,7 @@ class ActiveStereoSensor:
         """Another frame of the scene ``previous`` saw, with new noise: its IR radiance (``signal``)
         exposed and matched again with the rng of ``seed``; the references are ``previous``'s.
         What a real D435 gives when nothing in front of it moved: the same light, new shot noise."""
-        if previous.signal is None or len(previous.signal) != 2:
-            raise ValueError("reread needs a previous ActiveStereoSensor capture (its signal is the IR radiance)")
-        if previous.depth_m.shape != (size[1], size[0]):
-            raise ValueError(f"reread at size {tuple(size)}, but the previous capture is "
-                             f"{previous.depth_m.shape[1]}×{previous.depth_m.shape[0]}")
+        check_reread_args(previous, size, "ActiveStereoSensor capture (its signal is the IR radiance)")
         return self._read(previous.signal, np.asarray(K, dtype=np.float64), size, np.random.default_rng(seed),
                           previous.references, {})
 

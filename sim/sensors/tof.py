@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.sensors import tracing
-from sim.sensors.output import SensorOutput, check_capture_args
+from sim.sensors.output import SensorOutput, check_capture_args, check_reread_args
 from sim.sensors.references import trace_references
 
 
@@ -153,11 +153,7 @@ class TimeOfFlightSensor:
     def reread(self, previous: SensorOutput, K: np.ndarray, size: tuple[int, int], seed: int) -> SensorOutput:
         """Another frame of the scene ``previous`` saw, with new noise: its per-pixel range and
         strength (``signal``) read again with the noise of ``seed``; the references are ``previous``'s."""
-        if previous.signal is None or len(previous.signal) != 2:
-            raise ValueError("reread needs a previous TimeOfFlightSensor capture (its signal is range and strength)")
-        if previous.depth_m.shape != (size[1], size[0]):
-            raise ValueError(f"reread at size {tuple(size)}, but the previous capture is "
-                             f"{previous.depth_m.shape[1]}×{previous.depth_m.shape[0]}")
+        check_reread_args(previous, size, "TimeOfFlightSensor capture (its signal is range and strength)")
         return self._read(previous.signal, np.asarray(K, dtype=np.float64), size, seed, previous.references, {})
 
     def _read(self, signal: tuple, K: np.ndarray, size: tuple[int, int], seed: int, refs, timings: dict) -> SensorOutput:
