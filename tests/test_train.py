@@ -135,6 +135,16 @@ def test_resume_after_interruption_matches_uninterrupted_run(tiny_root, tmp_path
         torch.testing.assert_close(resumed[k], straight[k], atol=1e-5, rtol=1e-4)
 
 
+@pytest.mark.parametrize("milestones, lrs", [((3,), [1e-3, 1e-3, 1e-3, 0.2e-3]),   # moved later
+                                               ((1,), [1e-3, 1e-3, 0.2e-3, 0.2e-3])])  # moved into the past
+def test_a_resumed_run_follows_the_configs_milestones(tiny_root, tmp_path, milestones, lrs):
+    """The checkpoint's scheduler was built with milestone 10; the resumed config's milestones hold."""
+    out = tmp_path / "run"
+    train(_config(tiny_root, out, epochs=2, lr=1e-3, milestones=(10,)))
+    train(_config(tiny_root, out, epochs=4, lr=1e-3, milestones=milestones))
+    assert [r["lr"] for r in read_log(out)] == pytest.approx(lrs)
+
+
 def test_config_validation_and_json():
     with pytest.raises(ValueError, match="batch_size"):
         TrainConfig(data_root="x", out_dir="y", batch_size=0)

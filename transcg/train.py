@@ -29,10 +29,12 @@ JSON beside it).
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
 import time
+from collections import Counter
 from pathlib import Path
 
 import torch
@@ -261,6 +263,7 @@ def train(config: TrainConfig, step_hook=None) -> dict:
     if checkpoint is not None:
         state = load_checkpoint(checkpoint, model, optimizer, scheduler)  # optimizer state follows the params
         start_epoch, best = state["epoch"] + 1, state["extra"].get("best_rmse", math.inf)
+        follow_config_schedule(optimizer, scheduler, config, start_epoch)
         # a best scored another way (more data, or a checkpoint older than the rule) is not comparable
         if state["extra"].get("best_rule") != _best_rule(config):
             best = math.inf
@@ -326,6 +329,24 @@ def _initial_variant(config: TrainConfig) -> GatedHeightDFNet:
         return start.train()
     wanted.load_backbone(start)
     return wanted.train()
+
+
+def follow_config_schedule(optimizer, scheduler, config: TrainConfig, epoch: int) -> None:
+    """Make a resumed run's learning rate follow ``config`` (lr, milestones, gamma), not the schedule
+    saved in its checkpoint, from ``epoch`` (0-based, the next to train) on.
+
+    A loaded ``MultiStepLR`` keeps the milestones it was built with, so a config that moves a
+    milestone would otherwise be ignored without a word; a milestone moved into the past applies at
+    once. The learning rate of epoch ``epoch`` is ``lr * gamma ** (milestones <= epoch)``.
+    """
+    milestones = sorted(config.milestones)
+    lr = config.lr * config.gamma ** bisect.bisect_right(milestones, epoch)
+    scheduler.milestones = Counter(milestones)
+    scheduler.gamma = config.gamma
+    scheduler.base_lrs = [config.lr] * len(optimizer.param_groups)
+    for group in optimizer.param_groups:
+        group["initial_lr"], group["lr"] = config.lr, lr
+    scheduler._last_lr = [lr] * len(optimizer.param_groups)
 
 
 def _run_epoch(epoch, net, model, loader, sampler, train_set, eval_set, calibration, loss_fn, optimizer,
