@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from envs.backends import SIM_IMAGE_SIZE
-from envs.paper_table import in_processes
+from envs.processes import in_processes
 from envs.run_trials import TrialsOptions, make_trials_backend
 from grasping.degraded import DegradedConfig
 from grasping.depth_sources import spec_uses_ground_truth, spec_uses_rgb, spec_uses_sensor

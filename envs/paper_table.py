@@ -16,13 +16,12 @@ intervals). The chart is drawn with OpenCV (already a dependency), so no plottin
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from envs.run_trials import TrialsOptions, run_trials
+from envs.run_trials import TrialsOptions, run_in_processes, run_trials
 from grasping.depth_sources import spec_uses_rgb, spec_uses_sensor
 from grasping.pipeline import GraspPipeline, MissingWeightsError, PipelineConfig
 from grasping.trials import PAPER_SUCCESS_FOOTNOTE, ExperimentRecord, paper_success_cell, phantom_cell, total, write_json
@@ -42,7 +41,7 @@ class PaperRow:
     Attributes:
         engine, depth, camera: what ran.
         experiments: the protocol's records (empty when skipped).
-        wall_s: wall time of the run, seconds.
+        wall_s: the wall time of its experiments, summed (seconds; with workers, over processes).
         skipped: why the row did not run (e.g. missing DFNet weights), else ``""``.
     """
 
@@ -65,18 +64,18 @@ def paper_options(**overrides) -> TrialsOptions:
     return TrialsOptions(**{**base, **overrides})
 
 
-def _one(opts: TrialsOptions, engine: str, depth: str, progress: bool) -> PaperRow:
+def _row_options(opts: TrialsOptions, engine: str, depth: str) -> TrialsOptions:
+    """The trials options of one row: ``depth`` on ``engine``."""
     camera = opts.camera if spec_uses_sensor(depth) else "ideal"
     # a row whose depth never looks at the RGB skips its render (most of a capture), unless an image
     # log (strips, a Rerun recording) shows it; the attempts are the same either way
     skip_rgb = opts.strip_dir is None and opts.rerun is None and not spec_uses_rgb(depth)
-    run = dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera, skip_rgb=skip_rgb)
-    start = time.perf_counter()
-    try:
-        records = run_trials(run, progress=progress)[depth]
-    except MissingWeightsError as err:
-        return PaperRow(engine, depth, camera, skipped=str(err))
-    return PaperRow(engine, depth, camera, tuple(records), round(time.perf_counter() - start, 1))
+    return dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera, skip_rgb=skip_rgb)
+
+
+def _row(run: TrialsOptions, records) -> PaperRow:
+    records = tuple(records)
+    return PaperRow(run.engine, run.depths[0], run.camera, records, round(sum(e.extra["wall_s"] for e in records), 1))
 
 
 def run_paper(opts: TrialsOptions, depths=PAPER_DEPTHS, oracle_engines=ORACLE_ENGINES,
@@ -84,40 +83,29 @@ def run_paper(opts: TrialsOptions, depths=PAPER_DEPTHS, oracle_engines=ORACLE_EN
     """Every depth source on ``opts.engine`` and the oracle on each of ``oracle_engines``, all on
     the experiment seeds of ``opts.seed`` (identical scenes).
 
-    ``workers`` > 1 runs the rows in that many processes (:func:`in_processes`; each row builds its
-    scenes from the seeds, so the records are those of one row after another), without progress bars.
+    ``workers`` > 1 runs the experiments of all rows in that many processes
+    (:func:`envs.run_trials.run_in_processes`: the same records, the DFNet rows' experiments first),
+    without a progress bar per row. A row's ``wall_s`` sums its experiments' wall times.
     """
     jobs = [(opts.engine, d) for d in depths]
     if "gt" in depths:
         jobs += [(e, "gt") for e in oracle_engines if e != opts.engine]
-    # a DFNet row makes about twice the attempts of the others: started first, the workers end together
-    order = sorted(range(len(jobs)), key=lambda i: not jobs[i][1].startswith("dfnet"))
-    show = progress and workers <= 1
-    rows = in_processes(_one, [(opts, *jobs[i], show) for i in order], workers)
-    return [rows[order.index(i)] for i in range(len(jobs))]
-
-
-def in_processes(fn, jobs: list[tuple], workers: int) -> list:
-    """``[fn(*args) for args in jobs]``, in ``workers`` spawned processes when ``workers`` > 1.
-
-    Jobs are started in list order and each process runs one torch thread, so that the processes
-    share the cores instead of oversubscribing them. Spawned, not forked: EGL contexts, Mitsuba's
-    JIT and OpenMP pools do not survive a fork.
-    """
-    if workers <= 1 or len(jobs) <= 1:
-        return [fn(*args) for args in jobs]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context, initializer=_one_torch_thread) as pool:
-        return [f.result() for f in [pool.submit(fn, *args) for args in jobs]]
-
-
-def _one_torch_thread() -> None:
-    import torch
-
-    torch.set_num_threads(1)
+    runs = [_row_options(opts, engine, depth) for engine, depth in jobs]
+    skipped = {}
+    for k, run in enumerate(runs):
+        try:  # a missing weights file skips its row, before anything runs
+            GraspPipeline(run.pipeline_config(run.depths[0]))
+        except MissingWeightsError as err:
+            skipped[k] = str(err)
+    ready = [k for k in range(len(runs)) if k not in skipped]
+    if workers > 1:
+        done = run_in_processes([runs[k] for k in ready], workers, progress)
+    else:
+        done = [run_trials(runs[k], progress=progress) for k in ready]
+    rows = dict(zip(ready, (_row(runs[k], result[runs[k].depths[0]]) for k, result in zip(ready, done))))
+    for k, why in skipped.items():
+        rows[k] = PaperRow(runs[k].engine, runs[k].depths[0], runs[k].camera, skipped=why)
+    return [rows[k] for k in range(len(runs))]
 
 
 def _pct(x) -> str:

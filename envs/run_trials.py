@@ -8,7 +8,9 @@ physics up to the grasps the pipelines choose). ``scripts/grasp_trials.py`` is i
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -149,19 +151,26 @@ def make_trials_backend(opts: TrialsOptions):
 
 
 def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,
-               prompt: Callable[[str], None] | None = None) -> dict[str, list[ExperimentRecord]]:
+               prompt: Callable[[str], None] | None = None, workers: int = 1) -> dict[str, list[ExperimentRecord]]:
     """Run every depth source over the same experiments.
 
     Args:
         opts: the options.
         backend: a ready backend (default: built from ``opts`` and closed at the end; a real
             one stops the arm when anything raises, Ctrl-C included).
-        progress: show a tqdm bar (attempts) per run.
+        progress: show a tqdm bar (attempts) per run; with ``workers`` > 1, one of experiments.
         prompt: called before each real experiment with a message for the operator (e.g. ``input``).
+        workers: run the experiments (one job per depth source and seed) in this many processes
+            (:func:`run_in_processes`: simulation only, no ``backend`` given); the same records.
 
     Raises:
         grasping.pipeline.MissingWeightsError: before any motion, when dfnet/learned weights are missing.
+        ValueError: ``workers`` > 1 with a given backend, the real backend or a Rerun recording.
     """
+    if workers > 1:
+        if backend is not None:
+            raise ValueError("workers > 1 builds a backend per process; pass no backend")
+        return run_in_processes([opts], workers, progress)[0]
     # opened first: without the viz extra, --rerun fails before anything is loaded
     with _recording(opts) as rec:
         # built once per depth source (weights loaded once), before the backend moves anything: a
@@ -178,7 +187,56 @@ def _recording(opts: TrialsOptions):
     return contextlib.nullcontext() if opts.rerun is None else Recording(opts.rerun)
 
 
-def _run_one(opts, backend, pipeline: GraspPipeline, progress: bool, prompt, rec=None) -> list[ExperimentRecord]:
+def run_in_processes(runs: list[TrialsOptions], workers: int,
+                     progress: bool = True) -> list[dict[str, list[ExperimentRecord]]]:
+    """``[run_trials(run) for run in runs]``, experiment by experiment in ``workers`` processes.
+
+    Each job is one experiment of one depth source, on a backend and pipeline of its own (about
+    1 s to build). An experiment's seed alone fixes its scene, frames and physics
+    (``SimBackend.reset``), so the records are those of the serial run apart from their wall times;
+    the jobs of depth sources that look at the RGB (a network's: its capture renders it, and it
+    makes more attempts) start first, so that the processes end together.
+
+    Raises:
+        ValueError: a run on the real backend (one arm) or into a Rerun recording (one file).
+        grasping.pipeline.MissingWeightsError: before any process starts.
+    """
+    from envs.processes import in_processes
+
+    for run in runs:
+        if run.backend != "sim" or run.rerun is not None:
+            raise ValueError("--workers > 1 splits simulated trials without --rerun into processes; "
+                             "use --workers 1 for the real backend or a Rerun recording")
+        for depth in run.depths:
+            GraspPipeline(run.pipeline_config(depth))  # a missing weights file fails here, before any process
+    jobs = [(r, depth, i) for r, run in enumerate(runs) for depth in run.depths for i in range(run.experiments)]
+    jobs.sort(key=lambda job: not spec_uses_rgb(job[1]))  # stable: the others keep their order
+    done = in_processes(_one_experiment, [(runs[r], depth, i) for r, depth, i in jobs], workers,
+                        desc="experiments" if progress else None)
+    results = [{depth: [] for depth in run.depths} for run in runs]
+    for (r, depth, _), record in zip(jobs, done):
+        results[r][depth].append(record)
+    return [{depth: _until_stop(sorted(records, key=lambda e: e.index)) for depth, records in result.items()}
+            for result in results]
+
+
+def _one_experiment(opts: TrialsOptions, depth: str, index: int) -> ExperimentRecord:
+    """Experiment ``index`` of ``opts``' run of ``depth``, on a backend of its own."""
+    pipeline = GraspPipeline(opts.pipeline_config(depth))
+    with make_trials_backend(opts) as backend:
+        return _run_one(opts, backend, pipeline, False, None, indices=(index,))[0]
+
+
+def _until_stop(records: list[ExperimentRecord]) -> list[ExperimentRecord]:
+    """The records a serial run keeps: up to the first that ended on ``--on-plugin-error stop``."""
+    for k, record in enumerate(records):
+        if record.end_reason == "plugin_error":
+            return records[:k + 1]
+    return records
+
+
+def _run_one(opts, backend, pipeline: GraspPipeline, progress: bool, prompt, rec=None,
+             indices=None) -> list[ExperimentRecord]:
     from tqdm import tqdm
 
     label = f"{pipeline.config.depth}/{pipeline.config.detector}"
@@ -189,15 +247,20 @@ def _run_one(opts, backend, pipeline: GraspPipeline, progress: bool, prompt, rec
     records = []
     try:
         for index, seed in enumerate(opts.experiment_seeds()):
+            if indices is not None and index not in indices:
+                continue
             if prompt is not None and opts.backend == "real":
                 prompt(f"experiment {index + 1}/{opts.experiments}: place the objects, then press Enter")
+            start = time.perf_counter()
             backend.reset(seed)
             pipeline.reseed(seed)
             if recorder is not None:
                 recorder.start_experiment(index, seed)
-            records.append(run_experiment(backend, pipeline, index, seed, opts.trial_config(),
-                                          on_attempt, extra=_describe(backend),
-                                          on_plan=None if recorder is None else recorder.on_plan))
+            record = run_experiment(backend, pipeline, index, seed, opts.trial_config(), on_attempt,
+                                    extra=_describe(backend), on_plan=None if recorder is None else recorder.on_plan)
+            # the experiment's wall time, its scene's build and settle included (seconds)
+            records.append(dataclasses.replace(record, extra={**record.extra,
+                                                              "wall_s": round(time.perf_counter() - start, 2)}))
             bar.set_postfix(experiments=len(records))
             if records[-1].end_reason == "plugin_error":  # --on-plugin-error stop: this source's run ends here
                 break

@@ -108,9 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "raw, inpaint, dfnet, dfnet_paper and gt on identical scenes (and gt on pybullet); writes --out-dir")
     p.add_argument("--per-object", action="store_true", help="each of the 12 test objects alone, grasped "
                    "from ground-truth depth in 3 scenes, on mujoco and pybullet; writes --out-dir/oracle_per_object.md")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                   help="--paper / --per-object: rows (engines) run in this many processes (default: "
-                   "2, or 1 on a 1-core machine; the results do not depend on it)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes that run the experiments (one per depth source and seed; --per-object: "
+                   "one per engine); the results do not depend on it (default: 2, or 1 on a 1-core machine; "
+                   "1 with --backend real or --rerun, which take one process)")
     p.add_argument("--out-dir", default=str(Path(__file__).resolve().parents[1] / "docs"),
                    help="where --paper writes table_v_sim.md/.png/.json (default docs/)")
     return p
@@ -142,6 +143,8 @@ def main(argv=None) -> dict:
     from grasping.trials import format_table_v, results_dict, write_csv, write_json
 
     args = build_parser().parse_args(argv)
+    if args.workers is None:
+        args.workers = 1 if (args.backend == "real" or args.rerun) else min(2, os.cpu_count() or 1)
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.paper:
@@ -152,7 +155,7 @@ def main(argv=None) -> dict:
         opts = options_from_args(args)
         start = time.perf_counter()
         prompt = input if (args.backend == "real" and sys.stdin.isatty()) else None
-        runs = run_trials(opts, progress=not args.no_progress, prompt=prompt)
+        runs = run_trials(opts, progress=not args.no_progress, prompt=prompt, workers=args.workers)
     except (MissingWeightsError, ValueError) as err:
         raise SystemExit(f"error: {err}") from None
     config = {**opts.to_dict(), "wall_time_s": round(time.perf_counter() - start, 1)}
@@ -170,7 +173,8 @@ def main(argv=None) -> dict:
 
 def per_object_main(args) -> dict:
     """``--per-object``: the oracle on each test object alone, both engines; writes the table."""
-    from envs.paper_table import in_processes, per_object_markdown, per_object_oracle
+    from envs.paper_table import per_object_markdown, per_object_oracle
+    from envs.processes import in_processes
     from transcg.io import atomic_write_text
 
     start = time.perf_counter()

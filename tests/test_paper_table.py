@@ -103,24 +103,59 @@ def test_paper_outputs_are_written_with_the_command(tmp_path):
 def test_in_processes_keeps_the_job_order():
     import operator
 
-    from envs.paper_table import in_processes
+    from envs.processes import in_processes
 
     jobs = [(i, 10 * i) for i in range(5)]
     assert in_processes(operator.add, jobs, workers=2) == [11 * i for i in range(5)]
     assert in_processes(operator.add, jobs, workers=1) == [11 * i for i in range(5)]
 
 
+def _without_times(experiments) -> list[dict]:
+    """The records as JSON, less their wall times (which depend on the load)."""
+    out = []
+    for e in experiments:
+        d = e.to_dict()
+        d.pop("wall_s")
+        d["attempt_list"] = [{k: v for k, v in a.items() if k != "elapsed_s"} for a in d["attempt_list"]]
+        out.append(d)
+    return out
+
+
+def test_experiments_in_two_processes_match_a_serial_run():
+    from envs.run_trials import TrialsOptions, run_trials
+
+    opts = TrialsOptions(experiments=3, num_objects=1, depths=("gt",), camera="ideal", image_size=(320, 180))
+    serial = run_trials(opts, progress=False)["gt"]
+    parallel = run_trials(opts, progress=False, workers=2)["gt"]
+    assert [e.index for e in parallel] == [0, 1, 2] and all(e.attempts for e in serial)
+    assert _without_times(parallel) == _without_times(serial)
+    assert all(e.extra["wall_s"] > 0 for e in parallel)
+
+
+def test_a_split_run_keeps_what_a_serial_one_would(tmp_path):
+    from envs.run_trials import TrialsOptions, _until_stop, run_in_processes, run_trials
+    from grasping.trials import ExperimentRecord
+
+    def record(index, reason):
+        return ExperimentRecord(index, index, (), (), (), reason)
+
+    ends = ["clear", "plugin_error", "failed"]  # a serial run with --on-plugin-error stop ends at the second
+    assert [e.index for e in _until_stop([record(i, r) for i, r in enumerate(ends)])] == [0, 1]
+    assert len(_until_stop([record(i, "clear") for i in range(3)])) == 3
+    with pytest.raises(ValueError, match="Rerun"):
+        run_in_processes([TrialsOptions(rerun=str(tmp_path / "t.rrd"))], workers=2)
+    with pytest.raises(ValueError, match="no backend"):
+        run_trials(TrialsOptions(), backend=object(), workers=2)
+
+
 @pytest.mark.slow
 def test_rows_in_two_processes_match_one_after_another():
-    opts = paper_options(experiments=1, num_objects=2, camera="ideal", quality="preview", image_size=(320, 180))
+    opts = paper_options(experiments=2, num_objects=2, camera="ideal", quality="preview", image_size=(320, 180))
     serial = run_paper(opts, depths=("raw", "gt"), oracle_engines=("mujoco",), progress=False)
     parallel = run_paper(opts, depths=("raw", "gt"), oracle_engines=("mujoco",), workers=2)
-
-    def attempts(rows):
-        return [[(a.kind, round(a.width_m, 6)) for e in r.experiments for a in e.attempts] for r in rows]
-
     assert [r.depth for r in parallel] == ["raw", "gt"]
-    assert attempts(parallel) == attempts(serial) and attempts(serial)[0]
+    assert [_without_times(r.experiments) for r in parallel] == [_without_times(r.experiments) for r in serial]
+    assert serial[1].experiments[0].attempts
 
 
 def test_rows_that_never_look_at_the_rgb_skip_its_render(monkeypatch, tmp_path):
