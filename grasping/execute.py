@@ -93,6 +93,12 @@ class ExecuteConfig:
     guarded_retry_m: float | None = None
     guard_force_n: float = 5.0
     guard_backoff_m: float = PAD_TIP_ADVANCE_M
+    #: A guarded approach: the move from the pre-grasp to the grasp stops where the gripper first
+    #: feels this force (N); stopped short of the goal, the arm backs off ``guard_backoff_m`` and
+    #: closes there. A grasp that a depth error put behind the object's near surface then closes at
+    #: that surface instead of pushing the fingers into it until the protective stop; an approach
+    #: that touches nothing runs as without the option. None: Table V's approach.
+    guarded_approach_n: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("pregrasp_m", "lift_m", "transit_speed_mps", "approach_speed_mps",
@@ -106,6 +112,14 @@ class ExecuteConfig:
             raise ValueError(f"ExecuteConfig: need guarded_retry_m >= 0 (or None), guard_force_n > 0 and "
                              f"guard_backoff_m >= 0, got {self.guarded_retry_m}, {self.guard_force_n}, "
                              f"{self.guard_backoff_m}")
+        if self.guarded_approach_n is not None and not (self.guarded_approach_n > 0 and self.guard_backoff_m >= 0):
+            raise ValueError(f"ExecuteConfig: need guarded_approach_n > 0 (or None) and guard_backoff_m >= 0, "
+                             f"got {self.guarded_approach_n}, {self.guard_backoff_m}")
+
+    @property
+    def guarded(self) -> bool:
+        """Whether an option needs the arm's guarded move (``GuardedMove``)."""
+        return self.guarded_retry_m is not None or self.guarded_approach_n is not None
 
 
 @dataclass(frozen=True)
@@ -187,9 +201,9 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     """
     if not isinstance(grasp, Grasp):
         raise TypeError(f"execute_grasp needs a grasping.grasp_group.Grasp, got {type(grasp).__name__}")
-    if config.guarded_retry_m is not None and not isinstance(rig.arm, GuardedMove):
-        raise ValueError(f"ExecuteConfig.guarded_retry_m needs an arm with move_until_contact; "
-                         f"{type(rig.arm).__name__} has none")
+    if config.guarded and not isinstance(rig.arm, GuardedMove):
+        raise ValueError(f"ExecuteConfig.guarded_retry_m and guarded_approach_n need an arm with "
+                         f"move_until_contact; {type(rig.arm).__name__} has none")
     width = grasp.width_m
     details = {"grasp_width_m": width, "T_world_tcp_goal": grasp.tcp_pose()}
     T_goal = tcp_goal(rig, grasp, config.pregrasp_m)
@@ -202,7 +216,11 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("pregrasp", res, details, "collision", "unreachable")
-    res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
+    if config.guarded_approach_n is None:
+        res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
+    else:
+        res, T_goal = _approach_guarded(rig, T_goal, config)
+        details = {**details, "approach": res.message}
     details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("approach", res, details, "collision", "unreachable")
@@ -246,9 +264,32 @@ def _retry_deeper(rig: Rig, T_goal: np.ndarray, width_m: float, config: ExecuteC
                                      config.approach_speed_mps, config.accel_mps2, config.guard_force_n)
     if not res.completed:
         return res, T_goal
-    reached = float((rig.T_world_base @ rig.arm.tcp_pose())[:3, 3] @ T_goal[:3, 0] - T_goal[:3, 3] @ T_goal[:3, 0])
-    T_close = T_goal @ approach_offset(max(0.0, reached - config.guard_backoff_m))
-    back = rig.arm.move_linear(T_base_world @ T_close, config.approach_speed_mps, config.accel_mps2)
+    return _back_off_to(rig, res, T_goal @ approach_offset(max(0.0, _past(rig, T_goal) - config.guard_backoff_m)),
+                        config)
+
+
+def _approach_guarded(rig: Rig, T_goal: np.ndarray, config: ExecuteConfig):
+    """Approach the world TCP goal ``T_goal`` as a guarded move (``guarded_approach_n``); stopped
+    on a contact more than 1 mm short of it, back off. Returns the last motion's result and the
+    world TCP pose to close and lift from."""
+    res = rig.arm.move_until_contact(np.linalg.inv(rig.T_world_base) @ T_goal, config.approach_speed_mps,
+                                     config.accel_mps2, config.guarded_approach_n)
+    short = -_past(rig, T_goal)
+    if not res.completed or short < 1e-3:
+        return res, T_goal
+    return _back_off_to(rig, res, T_goal @ approach_offset(-short - config.guard_backoff_m), config)
+
+
+def _past(rig: Rig, T_goal: np.ndarray) -> float:
+    """How far (m) the TCP now is past the world TCP pose ``T_goal`` along its approach axis."""
+    return float((rig.T_world_base @ rig.arm.tcp_pose())[:3, 3] @ T_goal[:3, 0] - T_goal[:3, 3] @ T_goal[:3, 0])
+
+
+def _back_off_to(rig: Rig, res: MotionResult, T_close: np.ndarray, config: ExecuteConfig):
+    """After the guarded move ``res``, move to the world TCP pose ``T_close``; the two motions' result
+    as one, and ``T_close``."""
+    back = rig.arm.move_linear(np.linalg.inv(rig.T_world_base) @ T_close, config.approach_speed_mps,
+                               config.accel_mps2)
     return (MotionResult(back.completed, back.collision, f"{res.message}; {back.message}".strip("; "),
                          max(res.peak_force_n, back.peak_force_n), res.contacts + back.contacts), T_close)
 

@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guarded-retry", type=float, default=None, metavar="M",
                    help="sim: after a close on nothing, open and approach up to M metres deeper, stopping at the "
                         "gripper's first contact, and close again (docs/trials.md#planner-options); default: one close")
+    p.add_argument("--guarded-approach", type=float, default=None, metavar="N",
+                   help="sim: approach as a guarded move that stops where the gripper first feels N newtons, "
+                        "backs off and closes there (docs/trials.md#planner-options); default: Table V's approach")
     p.add_argument("--render-every-capture", action="store_true",
                    help="sim: render every capture anew, even after an attempt that moved nothing (default: such a "
                    "capture keeps the last renders and draws new sensor noise; docs/sensors.md)")
@@ -132,7 +135,8 @@ def options_from_args(args):
         strip_dir=args.strip, rerun=args.rerun,
         on_plugin_error=args.on_plugin_error, device=args.device, drop_xyz=args.drop_xyz, home_joints=args.home_joints,
         tracker_pose=args.tracker_pose, planner=parse_planner_options(args.planner),
-        guarded_retry_m=args.guarded_retry, render_every_capture=args.render_every_capture)
+        guarded_retry_m=args.guarded_retry, guarded_approach_n=args.guarded_approach,
+        render_every_capture=args.render_every_capture)
 
 
 @cli_errors
@@ -205,7 +209,8 @@ def paper_main(args) -> dict:
                          dfnet_weights=args.dfnet_weights, detector=args.detector,
                          detector_weights=args.detector_weights, device=args.device,
                          on_plugin_error=args.on_plugin_error, planner=parse_planner_options(args.planner),
-                         guarded_retry_m=args.guarded_retry, render_every_capture=args.render_every_capture)
+                         guarded_retry_m=args.guarded_retry, guarded_approach_n=args.guarded_approach,
+        render_every_capture=args.render_every_capture)
     start = time.perf_counter()
     rows = run_paper(opts, depths=PAPER_DEPTHS + plugins, progress=not args.no_progress, workers=args.workers)
     wall = round(time.perf_counter() - start, 1)
@@ -218,7 +223,8 @@ def paper_main(args) -> dict:
     command = ("python scripts/grasp_trials.py --paper" + (f" --seed {args.seed}" if args.seed else "")
                + (f" --depth {','.join(plugins)}" if plugins else "")
                + (f" --planner {args.planner}" if args.planner else "")
-               + (f" --guarded-retry {args.guarded_retry}" if args.guarded_retry is not None else ""))
+               + (f" --guarded-retry {args.guarded_retry}" if args.guarded_retry is not None else "")
+               + (f" --guarded-approach {args.guarded_approach}" if args.guarded_approach is not None else ""))
     paths = write_paper_outputs(rows, args.out_dir, {**opts.to_dict(), "wall_time_s": wall}, command)
     print(f"\n{markdown_table(rows)}\n\nwrote {', '.join(map(str, paths.values()))} in {wall / 60:.1f} min")
     summary = {f"{r.depth}/{r.engine}": (r.totals or {"skipped": r.skipped}) for r in rows}

@@ -164,3 +164,9 @@ def test_guarded_retry_needs_an_arm_that_offers_it_and_refuses_before_moving():
     assert arm.targets == []  # nothing moved
     with pytest.raises(ValueError, match="guard_force_n"):
         ExecuteConfig(guarded_retry_m=0.03, guard_force_n=0.0)
+    with pytest.raises(ValueError, match="move_until_contact"):
+        execute_grasp(_rig(arm=arm), Grasp(_pose(R_DOWN, [0.4, 0.0, 0.1]), 0.04, 0.02),
+                      ExecuteConfig(guarded_approach_n=20.0))
+    assert arm.targets == []
+    with pytest.raises(ValueError, match="guarded_approach_n > 0"):
+        ExecuteConfig(guarded_approach_n=0.0)

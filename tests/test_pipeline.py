@@ -101,6 +101,10 @@ def test_planner_options_parse_into_a_valid_pipeline_config_or_fail_naming_the_o
         TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", guarded_retry_m=0.03)
     with pytest.raises(ValueError, match="guarded_retry_m >= 0"):
         TrialsOptions(depths=("raw",), guarded_retry_m=-0.01)
+    with pytest.raises(ValueError, match="--guarded-approach needs the sim backend"):
+        TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", guarded_approach_n=20.0)
+    with pytest.raises(ValueError, match="guarded_approach_n > 0"):
+        TrialsOptions(depths=("raw",), guarded_approach_n=-1.0)
 
 
 def _top_down_frame():

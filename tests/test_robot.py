@@ -388,6 +388,27 @@ def test_guarded_retry_reaches_a_box_that_the_grasp_stops_short_of(engine):
     assert right.success and "retry" not in right.details, right
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_guarded_approach_closes_where_a_grasp_planned_too_deep_meets_the_table(engine):
+    """A grasp planned 3 cm too deep on the 40 mm box (a depth error away from the camera) pushes the
+    pads into the table until the protective stop; with a guarded approach at 20 N the arm stops at
+    the first contact, backs off and grasps the box. A grasp at the right depth touches nothing on
+    the way and is executed as without the option."""
+    from grasping.execute import ExecuteConfig
+
+    deep = Grasp(_pose(R_DOWN, [0, 0, 0.01]), 0.05, 0.02)
+    plain = execute_grasp(_rig(engine, box_object())[0], deep, ExecuteConfig(min_width_m=0.0))
+    assert plain.kind == "collision" and plain.details["stage"] == "approach", plain
+    guarded = ExecuteConfig(min_width_m=0.0, guarded_approach_n=20.0)
+    rig, world = _rig(engine, box_object())
+    out = execute_grasp(rig, deep, guarded)
+    assert out.success and out.object_id == 5, out
+    assert out.details["approach"].startswith("stopped at contact")
+    assert world.object_pose(5)[2, 3] > 0.13
+    right = execute_grasp(_rig(engine, box_object())[0], Grasp(_pose(R_DOWN, [0, 0, 0.04]), 0.05, 0.02), guarded)
+    assert right.success and not right.details["approach"].startswith("stopped"), right
+
+
 @pytest.mark.parametrize("sleep", [True, False])
 def test_a_box_at_rest_sleeps_in_place_and_wakes_when_pushed(sleep):
     """MuJoCo's island sleep (``RobotWorldConfig.sleep_at_rest``): a settled box sleeps and stays
