@@ -122,7 +122,7 @@ def markdown_table(rows: list[PaperRow], paper_note: bool = True) -> str:
     cloud more than 3 cm in front of the true surface, time."""
     head = ("| depth | engine | camera | objects | attempts | paper success (objects / attempts)¹ "
             "| success (successes / attempts) [95 % CI] | completion (grasped / objects) [95 % CI] "
-            "| phantoms² | wall time |")
+            "| phantoms² | time (its experiments, summed) |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         if r.skipped:
