@@ -210,7 +210,7 @@ def paper_main(args) -> dict:
                          detector_weights=args.detector_weights, device=args.device,
                          on_plugin_error=args.on_plugin_error, planner=parse_planner_options(args.planner),
                          guarded_retry_m=args.guarded_retry, guarded_approach_n=args.guarded_approach,
-        render_every_capture=args.render_every_capture)
+                         render_every_capture=args.render_every_capture)
     start = time.perf_counter()
     rows = run_paper(opts, depths=PAPER_DEPTHS + plugins, progress=not args.no_progress, workers=args.workers)
     wall = round(time.perf_counter() - start, 1)
