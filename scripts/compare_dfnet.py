@@ -13,7 +13,11 @@ image then averaged, as Table II), whole-image RMSE (every valid ground-truth pi
 than raw": the share of pixels where raw depth was valid and the completion's error exceeds raw's
 by more than ``--margin`` (1 cm), over the whole image and off the glass; and phantoms (more than
 3 cm in front of the truth, :mod:`transcg.phantoms`) as a share of the glass, of an 8 px ring
-around it and of the rest. One row per weights file, the raw sensor's first; the last line is JSON.
+around it and of the rest. One row per weights file, the raw sensor's first; then the glass error
+by the truth's height above the table (the plane fitted to the ground truth;
+:class:`transcg.metrics.HeightBandErrors`): RMSE and median signed error per band, where a network
+that regresses to the mean height puts the tall glasses' shoulders behind the truth. The last line
+is JSON.
 """
 
 import argparse
@@ -25,8 +29,9 @@ import torch
 
 from transcg.cli import cli_errors
 from transcg.infer import FLIPS, combine_mirrored
-from transcg.metrics import MetricAccumulator
+from transcg.metrics import HeightBandErrors, MetricAccumulator
 from transcg.phantoms import REGIONS, phantom_counts
+from transcg.table_plane import fit_table_plane
 from transcg.weights_io import load_dfnet
 from transcg.train import model_inputs
 from transcg.training_data import TransCGDataset
@@ -38,17 +43,34 @@ def _frames(args):
         ds = TransCGDataset(root, split=args.split, cameras=tuple(args.cameras), augment=False,
                             val_fraction=args.val_fraction, loss_region="all", with_plane=False)
         frames += [ds[i] for i in range(len(ds))]
-    return frames if args.max_samples is None else frames[:args.max_samples]
+    frames = frames if args.max_samples is None else frames[:args.max_samples]
+    for f in frames:
+        f["height_gt"] = _truth_heights(f)
+    return frames
+
+
+def _truth_heights(frame) -> torch.Tensor:
+    """(H, W) metres above the table of each pixel's true point: the plane fitted to the ground
+    truth (the table fills most of a frame); NaN where the fit fails."""
+    gt = frame["depth_gt"].reshape(frame["depth_gt"].shape[-2:]).double().numpy()
+    fx, fy, cx, cy = (float(frame[k]) for k in ("fx", "fy", "cx", "cy"))
+    plane = fit_table_plane(gt, np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]))
+    if not plane.ok:
+        return torch.full(gt.shape, float("nan"))
+    v, u = np.mgrid[0:gt.shape[0], 0:gt.shape[1]]
+    nx, ny, nz = plane.normal
+    return torch.from_numpy(plane.distance_m - gt * (nx * (u - cx) / fx + ny * (v - cy) / fy + nz))
 
 
 def _score(predict, frames, margin: float) -> dict:
-    glass, whole = MetricAccumulator(), MetricAccumulator()
+    glass, whole, bands = MetricAccumulator(), MetricAccumulator(), HeightBandErrors()
     worse, worse_off, counted, counted_off = 0, 0, 0, 0
     phantoms = {region: [0, 0] for region in REGIONS}
     for f in frames:
         pred = predict(f)
         gt, raw, mask, valid = f["depth_gt"], f["depth"], f["depth_gt_mask"], f["zero_mask"]
         glass.update(pred[None], gt[None], f["initial_loss_mask"][None])
+        bands.update(pred.reshape(gt.shape), gt, f["initial_loss_mask"].reshape(gt.shape), f["height_gt"])
         whole.update(pred[None], gt[None], valid[None])
         both = valid & (raw > 0)
         bad = both & ((pred - gt).abs() > (raw - gt).abs() + margin)
@@ -61,7 +83,7 @@ def _score(predict, frames, margin: float) -> dict:
     return {"glass_rmse": g["rmse"], "glass_mae": g["mae"], "whole_rmse": w["rmse"], "whole_mae": w["mae"],
             "worse_than_raw": worse / max(counted, 1), "worse_than_raw_off_glass": worse_off / max(counted_off, 1),
             **{f"phantoms_{region}": n / max(of, 1) for region, (n, of) in phantoms.items()},
-            "frames": len(frames)}
+            "by_height": bands.compute(), "frames": len(frames)}
 
 
 def _predictor(path: Path, flip: str = "off"):
@@ -84,6 +106,17 @@ def _predictor(path: Path, flip: str = "off"):
         return combine_mirrored(once(batch, False), once(batch, True), flip)
 
     return predict
+
+
+def _print_bands(rows: dict) -> None:
+    bands = next(iter(rows.values()))["by_height"]
+    heads = [f"{100 * b['from_m']:.0f}-{100 * b['to_m']:.0f} cm" if np.isfinite(b["to_m"]) else
+             f">{100 * b['from_m']:.0f} cm" for b in bands]
+    print("glass by the truth's height above the table: RMSE / median error (m; + = behind the truth)")
+    print(f"{'depth':<48} " + " ".join(f"{h:>15}" for h in heads))
+    print(f"{'(share of the glass)':<48} " + " ".join(f"{100 * b['share']:>14.1f}%" for b in bands))
+    for name, r in rows.items():
+        print(f"{name[-48:]:<48} " + " ".join(f"{b['rmse']:>7.3f}/{b['median_error']:+.3f}" for b in r["by_height"]))
 
 
 @cli_errors
@@ -115,6 +148,7 @@ def main(argv=None) -> None:
         print(f"{name[-48:]:<48} {r['glass_rmse']:>10.4f} {r['glass_mae']:>9.4f} {r['whole_rmse']:>10.4f} "
               f"{100 * r['worse_than_raw']:>8.2f}% {100 * r['worse_than_raw_off_glass']:>8.2f}% |          "
               + " ".join(f"{100 * r[f'phantoms_{region}']:>5.1f}%" for region in REGIONS))
+    _print_bands(rows)
     print(json.dumps({"data_root": args.data_root, "split": args.split, "rows": rows},
                      default=lambda v: float(v) if isinstance(v, np.floating) else str(v)))
 

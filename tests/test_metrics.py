@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from transcg.metrics import METRIC_NAMES, MetricAccumulator, compute_metrics, per_image_metrics
+from transcg.metrics import METRIC_NAMES, HeightBandErrors, MetricAccumulator, compute_metrics, per_image_metrics
 
 GT = np.array([[1.0, 2.0], [0.5, 0.0]])
 PRED = np.array([[1.08, 1.8], [0.0, 1.0]])  # last pixel: gt 0 -> never evaluated
@@ -86,3 +86,23 @@ def test_phantom_counts_split_the_image_into_glass_ring_and_the_rest():
     assert phantom_counts(depth, gt, mask, valid)["elsewhere"][0] == 0
     with pytest.raises(ValueError, match="one size"):
         phantom_counts(depth, gt[:, :50], mask)
+
+
+def test_height_bands_pool_signed_errors_by_the_truths_height():
+    height = np.array([[0.01, 0.02, -0.001, 0.12], [0.25, 0.25, 0.05, 0.9]])
+    gt = np.full(height.shape, 0.7)
+    pred = gt + np.array([[0.01, -0.01, 0.0, 0.05], [0.10, 0.12, 0.0, 1.0]])
+    mask = np.ones(height.shape, bool)
+    mask[1, 3] = False  # off the glass: never counted
+    bands = HeightBandErrors(edges_m=(0.0, 0.03, 0.1, 0.2, float("inf")), far_m=0.03)
+    bands.update(torch.from_numpy(pred), gt, mask, height)
+    foot, lower, body, top = bands.compute()
+    assert foot["pixels"] == 3  # the point a millimetre under the plane counts in the first band
+    assert foot["rmse"] == pytest.approx(np.sqrt(2e-4 / 3)) and foot["median_error"] == pytest.approx(0.0)
+    assert lower["pixels"] == 1 and body["pixels"] == 1 and body["share_behind"] == 1.0
+    assert top["pixels"] == 2 and top["median_error"] == pytest.approx(0.11) and top["share"] == pytest.approx(2 / 7)
+    assert HeightBandErrors().compute()[0]["pixels"] == 0
+    with pytest.raises(ValueError, match="must match"):
+        bands.update(pred, gt, mask[:1], height)
+    with pytest.raises(ValueError, match="increasing"):
+        HeightBandErrors(edges_m=(0.1, 0.0))

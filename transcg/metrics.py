@@ -104,3 +104,56 @@ def compute_metrics(pred, gt, mask) -> dict[str, float]:
     acc = MetricAccumulator()
     acc.update(pred, gt, mask)
     return acc.compute()
+
+
+#: Height bands (metres above the table) of :class:`HeightBandErrors`: a glass's foot, its lower
+#: body, and the upper body and necks of the tall ones.
+HEIGHT_BANDS_M = (0.0, 0.03, 0.06, 0.10, 0.15, 0.20, float("inf"))
+
+
+class HeightBandErrors:
+    """Signed depth errors of the glass pixels, pooled by the truth's height above the table.
+
+    A network that cannot tell how tall a glass is regresses to the mean height: the foot of a
+    bottle comes out right and its shoulder centimetres too low, that is behind the truth, where
+    the grasp planner then sends the fingers. Per band the pooled pixels give their share, RMSE,
+    median signed error (prediction − truth: positive is behind the truth) and the share more
+    than ``far_m`` behind the truth.
+
+    >>> bands = HeightBandErrors(); bands.update(pred, gt, mask, height_gt); bands.compute()
+    """
+
+    def __init__(self, edges_m=HEIGHT_BANDS_M, far_m: float = 0.03):
+        edges = np.asarray(edges_m, dtype=np.float64)
+        if edges.ndim != 1 or len(edges) < 2 or not np.all(np.diff(edges) > 0):
+            raise ValueError(f"edges_m must be increasing band edges in metres, got {edges_m}")
+        self.edges, self.far_m = edges, float(far_m)
+        self._errors: list[list[np.ndarray]] = [[] for _ in range(len(edges) - 1)]
+
+    def update(self, pred, gt, mask, height_gt) -> None:
+        """Add one image or a batch: depths ``pred``, ``gt`` (metres), ``mask`` (bool, the glass)
+        and ``height_gt`` (metres above the table of each pixel's true point), all one shape.
+        Pixels with gt ≤ 0 or a non-finite height are left out; heights below the first edge (a
+        table point a fit puts a millimetre under its plane) count in the first band."""
+        pred, gt, height = (_as_tensor(v, torch.float64).numpy() for v in (pred, gt, height_gt))
+        mask = _as_tensor(mask).bool().numpy()
+        if not (pred.shape == gt.shape == mask.shape == height.shape):
+            raise ValueError(f"pred {pred.shape}, gt {gt.shape}, mask {mask.shape} and height_gt "
+                             f"{height.shape} must match")
+        keep = mask & (gt > 0) & np.isfinite(height)
+        band = np.searchsorted(self.edges, np.maximum(height[keep], self.edges[0]), side="right") - 1
+        error = (pred - gt)[keep]
+        for b in range(len(self._errors)):
+            self._errors[b].append(error[band == b])
+
+    def compute(self) -> list[dict]:
+        """One dict per band: ``from_m``, ``to_m``, ``share`` of the pooled pixels, ``pixels``,
+        ``rmse``, ``median_error`` and ``share_behind`` (NaN for an empty band)."""
+        pooled = [np.concatenate(e) if e else np.zeros(0) for e in self._errors]
+        total = max(sum(len(e) for e in pooled), 1)
+        nan = float("nan")
+        return [{"from_m": float(lo), "to_m": float(hi), "share": len(e) / total, "pixels": len(e),
+                 "rmse": float(np.sqrt(np.mean(e ** 2))) if len(e) else nan,
+                 "median_error": float(np.median(e)) if len(e) else nan,
+                 "share_behind": float(np.mean(e > self.far_m)) if len(e) else nan}
+                for lo, hi, e in zip(self.edges[:-1], self.edges[1:], pooled)]
