@@ -324,6 +324,39 @@ def test_mask_weight_weights_the_transparent_pixels():
         LossConfig(mask_weight=0.0)
 
 
+def test_tall_weight_charges_the_glass_by_its_true_height():
+    """A camera 0.6 m above a flat table, looking straight down: the glass's true points at
+    heights 0, 7.5 cm and 30 cm get weights 1, 1 + w/2 and 1 + w (full at ``tall_scale_m``
+    = 15 cm); the table keeps 1, and so does an image whose plane fit failed."""
+    b, h, w = 2, 4, 6
+    height = torch.zeros(b, h, w)
+    height[:, 0, 0], height[:, 1, 1], height[:, 2, 2] = 0.0, 0.075, 0.3
+    glass = torch.zeros(b, h, w, dtype=torch.bool)
+    glass[:, 0, 0] = glass[:, 1, 1] = glass[:, 2, 2] = True
+    f = torch.full((b,), 50.0)
+    batch = {"depth_gt": 0.6 - height, "depth_gt_mask": glass, "loss_mask": torch.ones(b, h, w, dtype=torch.bool),
+             "fx": f, "fy": f, "cx": torch.full((b,), 2.5), "cy": torch.full((b,), 1.5),
+             "plane": torch.tensor([[0.0, 0.0, 1.0, 0.6]] * b), "plane_ok": torch.tensor([True, False])}
+    weights = DFNetLoss(LossConfig(tall_weight=2.0))._tall_weight(batch["depth_gt"], batch)
+    assert weights[0, 0, 0].item() == pytest.approx(1.0, abs=1e-5)
+    assert weights[0, 1, 1].item() == pytest.approx(2.0, abs=1e-5)
+    assert weights[0, 2, 2].item() == pytest.approx(3.0, abs=1e-5)
+    assert weights[0, 3, 5].item() == 1.0 and (weights[1] == 1.0).all()
+    # the loss is the weighted mean: a 1 cm error on the tallest pixel alone counts 3 times
+    pred = batch["depth_gt"].clone()
+    pred[:, 2, 2] += 0.01
+    plain = DFNetLoss(LossConfig(beta=0.0))(pred, batch)[1]["loss_depth"]
+    tall = DFNetLoss(LossConfig(beta=0.0, tall_weight=2.0))(pred, batch)[1]["loss_depth"]
+    n = h * w
+    assert plain == pytest.approx(1e-4 / n, rel=1e-4)
+    assert tall == pytest.approx((1e-4 / n * 3 / ((n + 3) / n) + 1e-4 / n) / 2, rel=1e-4)
+    assert DFNetLoss(LossConfig())._tall_weight(batch["depth_gt"], batch) is None
+    with pytest.raises(ValueError, match="table plane"):
+        DFNetLoss(LossConfig(tall_weight=1.0))(pred, {k: v for k, v in batch.items() if k != "plane"})
+    with pytest.raises(ValueError, match="tall_weight"):
+        LossConfig(tall_weight=-1.0)
+
+
 def test_loss_gradients_finite_with_holes():
     batch = _batch()
     batch["depth_gt"][:, :5, :5] = 0

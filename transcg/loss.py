@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import torch
 
 from transcg.normals import normal_valid_mask, normals_from_depth
+from transcg.table_plane import height_from_depth, pixel_rays
 
 
 def _masked_image_mean(values: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
@@ -104,6 +105,14 @@ class LossConfig:
     #: (docs/completion_sweep.md) phantoms on 9 % of the cloud already cost the 80.4 % success
     #: rate, and a 4 cm bias towards the camera grasped 0 of 34; the paper's loss is symmetric (1).
     front_weight: float = 1.0
+    #: Extra weight of a glass pixel by its true height above the table, in both depth terms:
+    #: ``1 + tall_weight·min(h/tall_scale_m, 1)`` (0: none; needs the batch's table plane, a
+    #: height target). Trained on crops, both gated networks regress to the mean height: a glass's
+    #: foot comes out right and its shoulder 5–15 cm behind the truth above 10 cm
+    #: (docs/dfnet.md#the-standing-job, session 17), where the planner sends the fingers into it.
+    tall_weight: float = 0.0
+    #: The height (metres) at which ``tall_weight`` reaches its full value.
+    tall_scale_m: float = 0.15
 
     def __post_init__(self):
         if not self.beta >= 0:
@@ -120,6 +129,9 @@ class LossConfig:
             raise ValueError(f"LossConfig.prediction_weight must be >= 0, got {self.prediction_weight}")
         if not self.front_weight > 0:
             raise ValueError(f"LossConfig.front_weight must be > 0, got {self.front_weight}")
+        if not (self.tall_weight >= 0 and self.tall_scale_m > 0):
+            raise ValueError(f"LossConfig needs tall_weight >= 0 and tall_scale_m > 0 m, got "
+                             f"{self.tall_weight}, {self.tall_scale_m}")
 
 
 class DFNetLoss(torch.nn.Module):
@@ -146,6 +158,9 @@ class DFNetLoss(torch.nn.Module):
         weight = None
         if self.config.mask_weight != 1.0:
             weight = 1.0 + (self.config.mask_weight - 1.0) * batch["depth_gt_mask"].to(pred.dtype)
+        tall = self._tall_weight(gt, batch)
+        if tall is not None:
+            weight = tall if weight is None else weight * tall
         l_d = depth_loss(pred, gt, mask, self.config.depth_norm, weight, self.config.huber_delta,
                          self.config.front_weight)
         if self.config.beta > 0:
@@ -160,11 +175,27 @@ class DFNetLoss(torch.nn.Module):
             parts["loss_mask"] = l_m.item()
         if ungated is not None and self.config.prediction_weight > 0:
             glass = mask & batch["depth_gt_mask"].bool()
-            l_p = depth_loss(ungated, gt, glass, self.config.depth_norm, None, self.config.huber_delta,
+            l_p = depth_loss(ungated, gt, glass, self.config.depth_norm, tall, self.config.huber_delta,
                              self.config.front_weight)
             loss = loss + self.config.prediction_weight * l_p
             parts["loss_prediction"] = l_p.item()
         return loss, {"loss": loss.item(), **parts}
+
+    def _tall_weight(self, gt: torch.Tensor, batch: dict) -> torch.Tensor | None:
+        """(B, H, W) ``1 + tall_weight·min(h/tall_scale_m, 1)`` on the glass, 1 elsewhere and on
+        images whose plane fit failed; ``None`` when ``tall_weight`` is 0."""
+        cfg = self.config
+        if cfg.tall_weight == 0:
+            return None
+        if "plane" not in batch:
+            raise ValueError("LossConfig.tall_weight needs the batch's table plane (a height target's "
+                             "dataset, with_plane=True)")
+        gt = gt.detach().float()
+        rays = pixel_rays(batch["fx"], batch["fy"], batch["cx"], batch["cy"], gt.shape[-2], gt.shape[-1], gt)
+        height = height_from_depth(gt, batch["plane"].to(gt), rays)
+        ramp = (height / cfg.tall_scale_m).clamp(0.0, 1.0)
+        on = batch["depth_gt_mask"].bool() & batch["plane_ok"].bool().reshape(-1, 1, 1)
+        return 1.0 + cfg.tall_weight * torch.where(on, ramp, torch.zeros_like(ramp))
 
 
 def mask_bce(logit: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -82,6 +82,9 @@ class TrainConfig:
     prediction_weight: float = 0.0
     #: Weight of depth errors in front of the truth against those behind (``LossConfig.front_weight``).
     front_weight: float = 1.0
+    #: Extra weight of a glass pixel by its true height (``LossConfig.tall_weight``, ``tall_scale_m``).
+    tall_weight: float = 0.0
+    tall_scale_m: float = 0.15
     #: Share of the training crops centred on a transparent pixel (``crop_size`` only).
     mask_crop_prob: float = MASK_CROP_PROB
     #: Full-size training frames (spread evenly over the training set) that BatchNorm's running
@@ -125,7 +128,8 @@ class TrainConfig:
         """The loss settings of this run."""
         return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight,
                           huber_delta=self.huber_delta, mask_bce_weight=self.mask_bce_weight,
-                          prediction_weight=self.prediction_weight, front_weight=self.front_weight)
+                          prediction_weight=self.prediction_weight, front_weight=self.front_weight,
+                          tall_weight=self.tall_weight, tall_scale_m=self.tall_scale_m)
 
     def variant_config(self) -> GatedHeightConfig | None:
         """The variant network's config (``model``'s size unless ``variant`` sets it), or None for DFNet."""
