@@ -153,10 +153,13 @@ def test_auto_picks_int8_where_it_runs_and_the_weights_are_calibrated(monkeypatc
 
 def test_auto_on_this_cpu_for_the_packaged_dfnet():
     """Under `make test` and `make test-avx2` (int8 on both where it runs): what DepthCompleter runs
-    for the packaged exact DFNet; the shipped default (a GatedHeightDFNet) runs its fp32 path."""
+    for the packaged exact DFNet, and for the shipped default (a GatedHeightDFNet): int8 where int8
+    runs, since its packaged calibration passed the 1 % bar (docs/cpu.md#the-shipped-variant), else
+    its fp32 path."""
     f = cpu.cpu_features()
     expected = "int8" if f.int8 else "bf16" if f.bf16_native else "winograd" if f.winograd_faster else "fp32"
-    assert DepthCompleter(device="cpu", image_size=(64, 48)).precision == "fp32"
+    shipped = DepthCompleter(device="cpu", image_size=(64, 48))
+    assert shipped.precision == ("int8" if f.int8 else "fp32")
     completer = DepthCompleter(paper_weights_path(), device="cpu", image_size=(64, 48))
     assert completer.precision == expected
     if expected == "int8":
