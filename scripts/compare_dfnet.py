@@ -31,7 +31,7 @@ from transcg.cli import cli_errors
 from transcg.infer import FLIPS, combine_mirrored
 from transcg.metrics import HeightBandErrors, MetricAccumulator
 from transcg.phantoms import REGIONS, phantom_counts
-from transcg.table_plane import fit_table_plane
+from transcg.table_plane import fit_table_plane, height_from_depth, pixel_rays
 from transcg.weights_io import load_dfnet
 from transcg.train import model_inputs
 from transcg.training_data import TransCGDataset
@@ -52,14 +52,13 @@ def _frames(args):
 def _truth_heights(frame) -> torch.Tensor:
     """(H, W) metres above the table of each pixel's true point: the plane fitted to the ground
     truth (the table fills most of a frame); NaN where the fit fails."""
-    gt = frame["depth_gt"].reshape(frame["depth_gt"].shape[-2:]).double().numpy()
+    gt = frame["depth_gt"].double()
     fx, fy, cx, cy = (float(frame[k]) for k in ("fx", "fy", "cx", "cy"))
-    plane = fit_table_plane(gt, np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]))
+    plane = fit_table_plane(gt.numpy(), np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]))
     if not plane.ok:
         return torch.full(gt.shape, float("nan"))
-    v, u = np.mgrid[0:gt.shape[0], 0:gt.shape[1]]
-    nx, ny, nz = plane.normal
-    return torch.from_numpy(plane.distance_m - gt * (nx * (u - cx) / fx + ny * (v - cy) / fy + nz))
+    rays = pixel_rays(fx, fy, cx, cy, *gt.shape, like=gt)
+    return height_from_depth(gt[None], torch.from_numpy(plane.as_array()).to(gt)[None], rays)[0]
 
 
 def _score(predict, frames, margin: float) -> dict:
@@ -70,7 +69,7 @@ def _score(predict, frames, margin: float) -> dict:
         pred = predict(f)
         gt, raw, mask, valid = f["depth_gt"], f["depth"], f["depth_gt_mask"], f["zero_mask"]
         glass.update(pred[None], gt[None], f["initial_loss_mask"][None])
-        bands.update(pred.reshape(gt.shape), gt, f["initial_loss_mask"].reshape(gt.shape), f["height_gt"])
+        bands.update(pred, gt, f["initial_loss_mask"], f["height_gt"])
         whole.update(pred[None], gt[None], valid[None])
         both = valid & (raw > 0)
         bad = both & ((pred - gt).abs() > (raw - gt).abs() + margin)
