@@ -12,6 +12,7 @@ Examples::
     python scripts/grasp_trials.py --backend real --real-config real.json           # dry run
     python scripts/grasp_trials.py --backend real --real-config real.json --execute # moves the arm
     python scripts/grasp_trials.py --paper            # Table V in simulation -> docs/table_v_sim.*
+    python scripts/grasp_trials.py --validation --depth dfnet --dfnet-weights W.safetensors --json val.json
 
 ``--paper`` runs the paper's protocol (5 experiments of 7-8 novel objects, D435-like camera at the
 default render quality) for raw, inpaint, dfnet, dfnet_paper and gt depth on identical scenes on --engine, the
@@ -111,6 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "raw, inpaint, dfnet, dfnet_paper and gt on identical scenes (and gt on pybullet); writes --out-dir")
     p.add_argument("--per-object", action="store_true", help="each of the 12 test objects alone, grasped "
                    "from ground-truth depth in 3 scenes, on mujoco and pybullet; writes --out-dir/oracle_per_object.md")
+    p.add_argument("--validation", action="store_true", help="the DFNet promotion rule's validation trials "
+                   "(envs/validation_trials.py): training-split objects, 2 experiments of 6 at each of the 20 seeds "
+                   "4242, 4343, ..., 6161, preview quality; --depth and the planner and execution options as given, "
+                   "--experiments, --num-objects, --split, --quality and --seed ignored; prints the pooled totals")
     p.add_argument("--workers", type=int, default=None,
                    help="processes that run the experiments (one per depth source and seed; --per-object: "
                    "one per engine); the results do not depend on it (default: 2, or 1 on a 1-core machine; "
@@ -144,6 +149,7 @@ def main(argv=None) -> dict:
     """Run the trials; returns the JSON-ready results (also printed as Table V)."""
     from grasping.pipeline import MissingWeightsError
     from envs.run_trials import run_trials
+    from envs.validation_trials import VALIDATION_PROTOCOL, VALIDATION_SEEDS, run_validation
     from grasping.trials import format_table_v, results_dict, write_csv, write_json
 
     args = build_parser().parse_args(argv)
@@ -155,14 +161,19 @@ def main(argv=None) -> dict:
         return paper_main(args)
     if args.per_object:
         return per_object_main(args)
+    if args.validation and (args.backend != "sim" or args.rerun):
+        raise SystemExit("error: --validation runs in simulation, without --rerun")
     try:
         opts = options_from_args(args)
         start = time.perf_counter()
         prompt = input if (args.backend == "real" and sys.stdin.isatty()) else None
-        runs = run_trials(opts, progress=not args.no_progress, prompt=prompt, workers=args.workers)
+        runs = (run_validation(opts, workers=args.workers, progress=not args.no_progress) if args.validation
+                else run_trials(opts, progress=not args.no_progress, prompt=prompt, workers=args.workers))
     except (MissingWeightsError, ValueError) as err:
         raise SystemExit(f"error: {err}") from None
     config = {**opts.to_dict(), "wall_time_s": round(time.perf_counter() - start, 1)}
+    if args.validation:
+        config.update(VALIDATION_PROTOCOL, seed=None, validation_seeds=list(VALIDATION_SEEDS))
     for label, exps in runs.items():
         print(format_table_v(exps, title=f"\nTable V ({label}, {opts.backend}/{opts.engine}/{opts.camera})"))
     if args.json:
