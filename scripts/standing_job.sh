@@ -52,8 +52,14 @@ for seed in $SEEDS; do
   parts+=("$part")
 done
 
-echo "$(date -u +%FT%TZ) standing job: training in $RUN on ${parts[*]} (resumes from $RUN/checkpoints)"
+# The run continues the shipped network. It starts from a copy taken when the run begins, so that a
+# promotion during the run changes neither its start nor the lineage a model card counts from it.
+INIT=$RUN/init.safetensors
+if [ ! -e "$INIT" ]; then
+  cp "${STANDING_INIT:-transcg/weights/dfnet.safetensors}" "$INIT.tmp" && mv "$INIT.tmp" "$INIT"
+fi
+echo "$(date -u +%FT%TZ) standing job: training in $RUN on ${parts[*]} (resumes from $RUN/checkpoints, else starts from $INIT)"
 extra=(); [ ${#parts[@]} -gt 1 ] && extra=(--extra-data-roots "${parts[@]:1}")
 nice -n 19 "$PY" scripts/train_dfnet.py --config scripts/standing_job.json --data-root "${parts[0]}" "${extra[@]}" \
-  --out-dir "$RUN" --cache-dir "$RUN/cache" --threads 1 --num-workers 1 --no-progress
+  --init-weights "$INIT" --out-dir "$RUN" --cache-dir "$RUN/cache" --threads 1 --num-workers 1 --no-progress
 echo "$(date -u +%FT%TZ) standing job: done (the schedule in scripts/standing_job.json is complete)"

@@ -466,6 +466,18 @@ def test_training_lineage_counts_every_run_a_weights_file_continues(tmp_path):
         training_lineage(tmp_path / "b" / "best.safetensors", renamed={"moved/dfnet.safetensors": start})
 
 
+def test_a_shipped_start_counts_its_whole_lineage_not_its_last_run():
+    """Continuing a network shipped from a chain of runs: its card's ``total`` is what it cost; its
+    ``epochs_run``/``optimizer_steps``/``wall_hours`` are only its last run's."""
+    from transcg.train_log import lineage_totals
+
+    shipped = {"epochs_run": 8, "optimizer_steps": 200, "wall_hours": 0.66,
+               "total": {"epochs": 275, "optimizer_steps": 4814, "wall_hours": 12.73}}
+    stages = [{"weights": "dfnet.safetensors", "card_training": shipped},
+              {"weights": "run/best.safetensors", "epochs": 3, "optimizer_steps": 75, "wall_hours": 0.25}]
+    assert lineage_totals(stages) == {"epochs": 278, "optimizer_steps": 4889, "wall_hours": 12.98}
+
+
 def test_training_lineage_reads_a_moved_run_from_run_dir(tmp_path):
     """A run directory moved after training: its recorded out_dir is gone, ``run_dir`` says where it is."""
     from transcg.model import DFNet

@@ -94,12 +94,20 @@ def training_lineage(weights, renamed: dict | None = None, max_stages: int = 16,
 
 
 def lineage_totals(stages: list[dict]) -> dict:
-    """Epochs, optimizer steps and wall hours summed over :func:`training_lineage`'s stages (a
-    packaged start counts its card's ``epochs_run``, ``optimizer_steps`` and ``wall_hours``)."""
+    """Epochs, optimizer steps and wall hours summed over :func:`training_lineage`'s stages.
+
+    A packaged start counts what its card says it cost: the card's ``total`` where it has one (a
+    network shipped from a chain of runs, ``scripts/ship_dfnet.py``), else its ``epochs_run``,
+    ``optimizer_steps`` and ``wall_hours`` (a network trained in one run). The card's own figures
+    besides ``total`` are those of its last run only.
+    """
     totals = {"epochs": 0, "optimizer_steps": 0, "wall_hours": 0.0}
     for stage in stages:
         card = stage.get("card_training")
-        figures = stage if card is None else {**card, "epochs": card.get("epochs_run")}
+        if card is None:
+            figures = stage
+        else:
+            figures = card.get("total") or {**card, "epochs": card.get("epochs_run")}
         for key in totals:
             totals[key] += figures.get(key) or 0
     totals["wall_hours"] = round(totals["wall_hours"], 2)
