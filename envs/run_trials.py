@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import sys
 import time
 from collections.abc import Callable
@@ -215,8 +216,11 @@ def run_in_processes(runs: list[TrialsOptions], workers: int,
             GraspPipeline(run.pipeline_config(depth))  # a missing weights file fails here, before any process
     jobs = [(r, depth, i) for r, run in enumerate(runs) for depth in run.depths for i in range(run.experiments)]
     jobs.sort(key=lambda job: not spec_uses_rgb(job[1]))  # stable: the others keep their order
-    done = in_processes(_one_experiment, [(runs[r], depth, i) for r, depth, i in jobs], workers,
-                        desc="experiments" if progress else None)
+    try:
+        done = in_processes(_one_experiment, [(runs[r], depth, i) for r, depth, i in jobs], workers,
+                            desc="experiments" if progress else None)
+    finally:
+        _drop_last_job()  # with one worker the jobs ran here: do not keep their backend alive
     results = [{depth: [] for depth in run.depths} for run in runs]
     for (r, depth, _), record in zip(jobs, done):
         results[r][depth].append(record)
@@ -224,11 +228,36 @@ def run_in_processes(runs: list[TrialsOptions], workers: int,
             for result in results]
 
 
+#: The backend and pipeline of a worker process's last job, with the run they were built for.
+_last_job: dict = {}
+
+
 def _one_experiment(opts: TrialsOptions, depth: str, index: int) -> ExperimentRecord:
-    """Experiment ``index`` of ``opts``' run of ``depth``, on a backend of its own."""
-    pipeline = GraspPipeline(opts.pipeline_config(depth))
-    with make_trials_backend(opts) as backend:
-        return _run_one(opts, backend, pipeline, False, None, indices=(index,))[0]
+    """Experiment ``index`` of ``opts``' run of ``depth``, in a worker process.
+
+    The process keeps its last job's backend and pipeline and reuses them for the next job of the
+    same run and depth source, as the serial run reuses them from one experiment to the next
+    (``reset`` and ``reseed`` start each experiment afresh). That saves building a backend (about
+    1 s) and, for DFNet, its int8 graph (about 3 s) per job.
+    """
+    key = (json.dumps({k: v for k, v in opts.to_dict().items() if k not in ("seed", "experiments")},
+                      sort_keys=True, default=repr), depth)
+    if _last_job.get("key") != key:
+        _drop_last_job()
+        _last_job.update(key=key, pipeline=GraspPipeline(opts.pipeline_config(depth)),
+                         backend=make_trials_backend(opts).__enter__())
+    try:
+        return _run_one(opts, _last_job["backend"], _last_job["pipeline"], False, None, indices=(index,))[0]
+    except BaseException:
+        _drop_last_job()  # a failed experiment may leave the backend in any state
+        raise
+
+
+def _drop_last_job() -> None:
+    backend = _last_job.pop("backend", None)
+    _last_job.clear()
+    if backend is not None:
+        backend.__exit__(None, None, None)
 
 
 def _until_stop(records: list[ExperimentRecord]) -> list[ExperimentRecord]:
