@@ -160,10 +160,10 @@ def test_index_only_makes_the_finished_scenes_readable(micro_dataset, tmp_path):
 #: runs could not reproduce of a Xeon (Embree's and Open Image Denoise's AVX-512 kernels): a few
 #: pixels whose rays take another path or hit another surface, a stereo pixel a step off.
 AT_LEAST = {
-    "rgb_psnr_db": 40.0,  # measured: 62.5 dB (denoised RGB; 66.2 before the denoiser)
+    "rgb_psnr_db": 40.0,  # measured: 62.5 dB (denoised RGB; 66.2 before the denoiser); AVX-512 AMD EPYC: 67.6
     "mask_iou": 0.97,  # ~10 of the smallest mask's 331 pixels; measured: 1.0 (identical)
     "d435_label_agreement": 0.98,  # measured: 1.0
-    "l515_label_agreement": 0.98,  # measured: 1.0
+    "l515_label_agreement": 0.98,  # measured: 1.0; AVX-512 AMD EPYC: 0.9998
 }
 AT_MOST = {
     "depth_gt_p99_m": 1e-3,  # 99th percentile |Δ| where both are valid; measured: 0 (identical)
