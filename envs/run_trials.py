@@ -81,6 +81,9 @@ class TrialsOptions:
     #: sim: approach as a guarded move that stops at this contact force (N) and closes there
     #: (``ExecuteConfig.guarded_approach_n``); None: Table V's
     guarded_approach_n: float | None = None
+    #: sim, with the guarded approach: stopped on one finger, move over this far and approach again
+    #: (``ExecuteConfig.guarded_recenter_m``); None: Table V's
+    guarded_recenter_m: float | None = None
     #: sim: render every capture, even of a scene the last attempt left still (default: keep the renders,
     #: draw new sensor noise; ``SimBackendConfig.reuse_still_m``)
     render_every_capture: bool = False
@@ -99,11 +102,12 @@ class TrialsOptions:
         check_planner_options(self.planner)
         if self.render_every_capture and self.backend != "sim":
             raise ValueError("--render-every-capture applies to the sim backend (a real camera always captures)")
-        for flag, name in (("--guarded-retry", "guarded_retry_m"), ("--guarded-approach", "guarded_approach_n")):
-            if getattr(self, name) is not None:
-                if self.backend != "sim":
-                    raise ValueError(f"{flag} needs the sim backend (the real arm offers no guarded move yet)")
-                ExecuteConfig(**{name: getattr(self, name)})  # validates it
+        for flag, name in (("--guarded-retry", "guarded_retry_m"), ("--guarded-approach", "guarded_approach_n"),
+                           ("--guarded-recenter", "guarded_recenter_m")):
+            if getattr(self, name) is not None and self.backend != "sim":
+                raise ValueError(f"{flag} needs the sim backend (the real arm offers no guarded move yet)")
+        ExecuteConfig(guarded_retry_m=self.guarded_retry_m, guarded_approach_n=self.guarded_approach_n,
+                      guarded_recenter_m=self.guarded_recenter_m)  # validates them together
         if self.skip_rgb and (self.backend != "sim" or self.strip_dir is not None
                               or any(spec_uses_rgb(d) for d in self.depths)):
             raise ValueError(f"skip_rgb needs the sim backend, no strips and depth sources that never look at the "
@@ -152,6 +156,7 @@ def make_trials_backend(opts: TrialsOptions):
                                 num_objects=opts.num_objects, objects_dir=opts.objects_dir, mesh_scale=opts.mesh_scale,
                                 drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb,
                                 guarded_retry_m=opts.guarded_retry_m, guarded_approach_n=opts.guarded_approach_n,
+                                guarded_recenter_m=opts.guarded_recenter_m,
                                 **({"reuse_still_m": None} if opts.render_every_capture else {}))[0]
 
 

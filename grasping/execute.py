@@ -18,7 +18,9 @@ was lifted), ``PreShape.open_to(width_m)`` on the gripper (open only to the gras
 ``preshape_margin_m`` instead of fully, so narrow cups and clutter leave room for the fingers),
 ``GuardedMove.move_until_contact(...)`` on the arm (``guarded_retry_m``: after a close on nothing,
 the gripper opens and approaches up to that much deeper, stopping at its first contact force, and
-closes again; an arm without it is an error when the option is set, not a silent plain attempt).
+closes again; an arm without it is an error when the option is set, not a silent plain attempt),
+``OneSidedContact.one_sided_contact()`` on the gripper (``guarded_recenter_m``: which way to move
+over when the guarded approach stopped on one finger only).
 """
 
 from __future__ import annotations
@@ -62,6 +64,11 @@ class GuardedMove(Protocol):
                            force_n: float) -> MotionResult: ...
 
 
+@runtime_checkable
+class OneSidedContact(Protocol):
+    def one_sided_contact(self) -> np.ndarray | None: ...
+
+
 #: How much wider than the grasp the fingers open before the approach (total, metres): room for
 #: the pads' placement error without sweeping through the neighbours. The planner checks the
 #: fingers at this opening (``grasping.pipeline.fingers_clear``).
@@ -99,6 +106,13 @@ class ExecuteConfig:
     #: that surface instead of pushing the fingers into it until the protective stop; an approach
     #: that touches nothing runs as without the option. None: Table V's approach.
     guarded_approach_n: float | None = None
+    #: With the guarded approach: when it stopped short with one finger only on something (that pad
+    #: landed on the object's top or rim while the other passed beside it: the grasp is off centre,
+    #: as a depth error along a ray that is not the approach puts it), back up to the pre-grasp, move
+    #: over this far along the closing axis towards that finger, so that it passes beyond the
+    #: object's edge, and approach again, guarded, once; then close as usual.
+    #: Needs a gripper that tells which finger touches (``OneSidedContact``). None: no second approach.
+    guarded_recenter_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("pregrasp_m", "lift_m", "transit_speed_mps", "approach_speed_mps",
@@ -112,6 +126,10 @@ class ExecuteConfig:
             raise ValueError(f"ExecuteConfig: need guarded_retry_m >= 0 (or None), guard_force_n > 0 and "
                              f"guard_backoff_m >= 0, got {self.guarded_retry_m}, {self.guard_force_n}, "
                              f"{self.guard_backoff_m}")
+        if self.guarded_recenter_m is not None and not (self.guarded_approach_n is not None
+                                                         and 0 < self.guarded_recenter_m <= 0.05):
+            raise ValueError(f"ExecuteConfig.guarded_recenter_m must be in (0, 0.05] m and needs guarded_approach_n, "
+                             f"got {self.guarded_recenter_m} with guarded_approach_n={self.guarded_approach_n}")
         if self.guarded_approach_n is not None and not (self.guarded_approach_n > 0 and self.guard_backoff_m >= 0):
             raise ValueError(f"ExecuteConfig: need guarded_approach_n > 0 (or None) and guard_backoff_m >= 0, "
                              f"got {self.guarded_approach_n}, {self.guard_backoff_m}")
@@ -204,6 +222,9 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     if config.guarded and not isinstance(rig.arm, GuardedMove):
         raise ValueError(f"ExecuteConfig.guarded_retry_m and guarded_approach_n need an arm with "
                          f"move_until_contact; {type(rig.arm).__name__} has none")
+    if config.guarded_recenter_m is not None and not isinstance(rig.gripper, OneSidedContact):
+        raise ValueError(f"ExecuteConfig.guarded_recenter_m needs a gripper that tells which finger touches "
+                         f"(one_sided_contact); {type(rig.gripper).__name__} does not")
     width = grasp.width_m
     details = {"grasp_width_m": width, "T_world_tcp_goal": grasp.tcp_pose()}
     T_goal = tcp_goal(rig, grasp, config.pregrasp_m)
@@ -277,7 +298,40 @@ def _approach_guarded(rig: Rig, T_goal: np.ndarray, config: ExecuteConfig):
     short = -_past(rig, T_goal)
     if not res.completed or short < 1e-3:
         return res, T_goal
+    towards = rig.gripper.one_sided_contact() if config.guarded_recenter_m is not None else None
+    if towards is not None:
+        return _recenter(rig, res, T_goal, towards, config)
     return _back_off_to(rig, res, T_goal @ approach_offset(-short - config.guard_backoff_m), config)
+
+
+def _recenter(rig: Rig, first: MotionResult, T_goal: np.ndarray, towards: np.ndarray, config: ExecuteConfig):
+    """The guarded approach to ``T_goal`` stopped on one finger: back up to the pre-grasp, move over
+    ``guarded_recenter_m`` along ``towards`` (world, the closing axis from the free finger to the
+    touching one) and approach the moved goal guarded once more, then back off as after any stop short.
+    Returns the motions' result as one and the world TCP pose to close and lift from."""
+    T_base_world = np.linalg.inv(rig.T_world_base)
+    T_moved = T_goal.copy()
+    T_moved[:3, 3] += config.guarded_recenter_m * towards
+    results = [first]
+    for T in (T_goal @ approach_offset(-config.pregrasp_m), T_moved @ approach_offset(-config.pregrasp_m)):
+        results.append(rig.arm.move_linear(T_base_world @ T, config.approach_speed_mps, config.accel_mps2))
+        if not results[-1].completed:
+            return _merged(results), T_goal
+    results.append(rig.arm.move_until_contact(T_base_world @ T_moved, config.approach_speed_mps,
+                                              config.accel_mps2, config.guarded_approach_n))
+    short = -_past(rig, T_moved)
+    if not results[-1].completed or short < 1e-3:
+        return _merged(results), T_moved
+    res, T_close = _back_off_to(rig, results[-1], T_moved @ approach_offset(-short - config.guard_backoff_m), config)
+    return _merged(results[:-1] + [res]), T_close
+
+
+def _merged(results: list[MotionResult]) -> MotionResult:
+    """Consecutive motions as one result: the last one's completion, the first collision, every
+    message and contact, the peak force of all."""
+    collision = next((r.collision for r in results if r.collision), None)
+    return MotionResult(results[-1].completed, collision, "; ".join(r.message for r in results if r.message),
+                        max(r.peak_force_n for r in results), tuple(c for r in results for c in r.contacts))
 
 
 def _past(rig: Rig, T_goal: np.ndarray) -> float:

@@ -93,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guarded-approach", type=float, default=None, metavar="N",
                    help="sim: approach as a guarded move that stops where the gripper first feels N newtons, "
                         "backs off and closes there (docs/trials.md#planner-options); default: Table V's approach")
+    p.add_argument("--guarded-recenter", type=float, default=None, metavar="M",
+                   help="sim, with --guarded-approach: when the approach stops on one finger only (the pad landed on "
+                        "the object), back up, move over M metres away from that finger along the closing axis and "
+                        "approach again, once (docs/trials.md#planner-options); default: close where it stopped")
     p.add_argument("--render-every-capture", action="store_true",
                    help="sim: render every capture anew, even after an attempt that moved nothing (default: such a "
                    "capture keeps the last renders and draws new sensor noise; docs/sensors.md)")
@@ -141,6 +145,7 @@ def options_from_args(args):
         on_plugin_error=args.on_plugin_error, device=args.device, drop_xyz=args.drop_xyz, home_joints=args.home_joints,
         tracker_pose=args.tracker_pose, planner=parse_planner_options(args.planner),
         guarded_retry_m=args.guarded_retry, guarded_approach_n=args.guarded_approach,
+        guarded_recenter_m=args.guarded_recenter,
         render_every_capture=args.render_every_capture)
 
 
@@ -221,6 +226,7 @@ def paper_main(args) -> dict:
                          detector_weights=args.detector_weights, device=args.device,
                          on_plugin_error=args.on_plugin_error, planner=parse_planner_options(args.planner),
                          guarded_retry_m=args.guarded_retry, guarded_approach_n=args.guarded_approach,
+                         guarded_recenter_m=args.guarded_recenter,
                          render_every_capture=args.render_every_capture)
     start = time.perf_counter()
     rows = run_paper(opts, depths=PAPER_DEPTHS + plugins, progress=not args.no_progress, workers=args.workers)
@@ -235,7 +241,8 @@ def paper_main(args) -> dict:
                + (f" --depth {','.join(plugins)}" if plugins else "")
                + (f" --planner {args.planner}" if args.planner else "")
                + (f" --guarded-retry {args.guarded_retry}" if args.guarded_retry is not None else "")
-               + (f" --guarded-approach {args.guarded_approach}" if args.guarded_approach is not None else ""))
+               + (f" --guarded-approach {args.guarded_approach}" if args.guarded_approach is not None else "")
+               + (f" --guarded-recenter {args.guarded_recenter}" if args.guarded_recenter is not None else ""))
     paths = write_paper_outputs(rows, args.out_dir, {**opts.to_dict(), "wall_time_s": wall}, command)
     print(f"\n{markdown_table(rows)}\n\nwrote {', '.join(map(str, paths.values()))} in {wall / 60:.1f} min")
     summary = {f"{r.depth}/{r.engine}": (r.totals or {"skipped": r.skipped}) for r in rows}

@@ -240,6 +240,17 @@ class SimGripper:
         both = sorted((left & right) - w.objects_on_table())
         return both[0] if both else None
 
+    def one_sided_contact(self) -> np.ndarray | None:
+        """When exactly one finger touches an object: the world unit vector (3,) from the other
+        finger's pad to that finger's, along the closing axis; else ``None`` (no finger, or both).
+        The simulator's contacts stand in for what a wrist force-torque sensor tells a real cell."""
+        left, right = self._world.finger_contacts()
+        if bool(left) == bool(right):
+            return None
+        pad_left, pad_right = self._world.pad_positions()
+        towards = pad_left - pad_right if left else pad_right - pad_left
+        return towards / np.linalg.norm(towards)
+
     def _touching_both(self) -> bool:
         left, right = self._world.finger_contacts()
         return bool(left & right)

@@ -409,6 +409,33 @@ def test_guarded_approach_closes_where_a_grasp_planned_too_deep_meets_the_table(
     assert right.success and not right.details["approach"].startswith("stopped"), right
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_guarded_recenter_moves_a_grasp_whose_finger_landed_on_the_box(engine):
+    """A grasp of the 40 mm box planned 3 cm off its centre along the closing axis (y) and 3 cm too
+    deep: with the fingers open to 7 cm, the -y finger lands on the box's top while the other
+    passes beside it. The guarded approach alone stops there and closes on air; with
+    ``guarded_recenter_m`` 3 cm the arm backs up, moves 3 cm towards the touching finger, approaches
+    again, meets the table and grasps the box. A grasp that stops on both fingers closes as before."""
+    from grasping.execute import ExecuteConfig
+
+    off = Grasp(_pose(R_DOWN, [0, 0.03, 0.01]), 0.05, 0.02)
+    guarded = ExecuteConfig(min_width_m=0.0, guarded_approach_n=20.0)
+    plain = execute_grasp(_rig(engine, box_object())[0], off, guarded)
+    assert plain.kind == "empty" and plain.details["approach"].startswith("stopped at contact"), plain
+    recenter = ExecuteConfig(min_width_m=0.0, guarded_approach_n=20.0, guarded_recenter_m=0.03)
+    rig, world = _rig(engine, box_object())
+    out = execute_grasp(rig, off, recenter)
+    assert out.success and out.object_id == 5, out
+    assert out.details["approach"].count("stopped at contact") == 2, out.details["approach"]
+    assert world.object_pose(5)[2, 3] > 0.13
+    centred = execute_grasp(_rig(engine, box_object())[0], Grasp(_pose(R_DOWN, [0, 0, 0.01]), 0.05, 0.02), recenter)
+    assert centred.success and centred.details["approach"].count("stopped at contact") == 1, centred
+    with pytest.raises(ValueError, match="guarded_recenter_m"):
+        ExecuteConfig(guarded_recenter_m=0.03)  # needs the guarded approach
+    with pytest.raises(ValueError, match="guarded_recenter_m"):
+        ExecuteConfig(guarded_approach_n=20.0, guarded_recenter_m=0.2)
+
+
 @pytest.mark.parametrize("sleep", [True, False])
 def test_a_box_at_rest_sleeps_in_place_and_wakes_when_pushed(sleep):
     """MuJoCo's island sleep (``RobotWorldConfig.sleep_at_rest``): a settled box sleeps and stays

@@ -32,7 +32,7 @@ def make_backend(name: str, config):
 
 def backend_from_options(name: str, *, real_config=None, execute: bool = False, num_objects=None,
                          object_names=None, drop_xyz=None, home_joints=None, T_world_tracker=None,
-                         guarded_retry_m=None, guarded_approach_n=None, **sim_options):
+                         guarded_retry_m=None, guarded_approach_n=None, guarded_recenter_m=None, **sim_options):
     """A backend from the env's plain options, and its camera image size (width, height).
 
     ``sim_options`` are :class:`envs.backends.sim.SimBackendConfig` fields; ``real_config`` (a
@@ -40,11 +40,11 @@ def backend_from_options(name: str, *, real_config=None, execute: bool = False, 
     the count the operator placed (default 8). ``drop_xyz`` (world, metres) overrides where
     grasped objects are released (both backends); ``home_joints`` (6,) and ``T_world_tracker``
     (4×4) override the real config file's ``cell`` (checked against its workspace).
-    ``guarded_retry_m`` and ``guarded_approach_n`` (sim) set those ``ExecuteConfig`` fields of the
-    sim's execution.
+    ``guarded_retry_m``, ``guarded_approach_n`` and ``guarded_recenter_m`` (sim) set those
+    ``ExecuteConfig`` fields of the sim's execution.
     """
-    guards = {k: v for k, v in (("guarded_retry_m", guarded_retry_m), ("guarded_approach_n", guarded_approach_n))
-              if v is not None}
+    guards = {k: v for k, v in (("guarded_retry_m", guarded_retry_m), ("guarded_approach_n", guarded_approach_n),
+                                ("guarded_recenter_m", guarded_recenter_m)) if v is not None}
     if name == "real":
         if guards:
             raise ValueError(f"{', '.join(guards)} needs the sim backend: the real arm offers no guarded move yet")
