@@ -327,10 +327,10 @@ def _recenter(rig: Rig, first: MotionResult, T_goal: np.ndarray, towards: np.nda
 
 
 def _merged(results: list[MotionResult]) -> MotionResult:
-    """Consecutive motions as one result: the last one's completion, the first collision, every
-    message and contact, the peak force of all."""
-    collision = next((r.collision for r in results if r.collision), None)
-    return MotionResult(results[-1].completed, collision, "; ".join(r.message for r in results if r.message),
+    """Consecutive motions as one result: the last one's completion and collision (the motion that
+    ended the sequence says how it ended), every message and contact, the peak force of all."""
+    return MotionResult(results[-1].completed, results[-1].collision,
+                        "; ".join(r.message for r in results if r.message),
                         max(r.peak_force_n for r in results), tuple(c for r in results for c in r.contacts))
 
 
@@ -344,8 +344,7 @@ def _back_off_to(rig: Rig, res: MotionResult, T_close: np.ndarray, config: Execu
     as one, and ``T_close``."""
     back = rig.arm.move_linear(np.linalg.inv(rig.T_world_base) @ T_close, config.approach_speed_mps,
                                config.accel_mps2)
-    return (MotionResult(back.completed, back.collision, f"{res.message}; {back.message}".strip("; "),
-                         max(res.peak_force_n, back.peak_force_n), res.contacts + back.contacts), T_close)
+    return _merged([res, back]), T_close
 
 
 def _final_outcome(rig: Rig, details: dict) -> GraspOutcome:

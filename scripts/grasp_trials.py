@@ -95,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "backs off and closes there (docs/trials.md#planner-options); default: Table V's approach")
     p.add_argument("--guarded-recenter", type=float, default=None, metavar="M",
                    help="sim, with --guarded-approach: when the approach stops on one finger only (the pad landed on "
-                        "the object), back up, move over M metres away from that finger along the closing axis and "
+                        "the object), back up, move over M metres towards that finger along the closing axis, so that it "
+                        "passes beyond the object's edge, and "
                         "approach again, once (docs/trials.md#planner-options); default: close where it stopped")
     p.add_argument("--render-every-capture", action="store_true",
                    help="sim: render every capture anew, even after an attempt that moved nothing (default: such a "
