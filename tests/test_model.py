@@ -8,7 +8,7 @@ import torch
 
 from conftest import requires_bf16
 from transcg.fast_inference import build_inference_model, fold_batchnorm
-from transcg.loss import DFNetLoss, LossConfig, depth_loss
+from transcg.loss import DFNetLoss, LossConfig, depth_loss, height_gradient_loss
 from transcg.io import WeightsFileError
 from transcg.model import DFNet, count_parameters, fill_missing_depth
 from transcg.weights_io import load_dfnet, save_weights, weights_config_path
@@ -355,6 +355,54 @@ def test_tall_weight_charges_the_glass_by_its_true_height():
         DFNetLoss(LossConfig(tall_weight=1.0))(pred, {k: v for k, v in batch.items() if k != "plane"})
     with pytest.raises(ValueError, match="tall_weight"):
         LossConfig(tall_weight=-1.0)
+
+
+def test_height_gradient_loss_charges_a_flattened_wall_not_a_shifted_one():
+    """A glass wall whose true height climbs 2 mm a row, 10 rows: a prediction shifted by a constant
+    costs nothing (only the change is compared), one flattened to its mean costs the 2 mm slope on
+    every vertical pair (half of the pairs, the horizontal ones agree), and a 5 cm step in the truth
+    (a rim against the inside) is not compared."""
+    rows = torch.arange(10, dtype=torch.float32)
+    true = (0.002 * rows)[:, None].expand(10, 6).clone()[None]
+    glass = torch.ones_like(true, dtype=torch.bool)
+    assert height_gradient_loss(true + 0.03, true, glass).item() == pytest.approx(0.0, abs=1e-7)
+    flat = torch.full_like(true, float(true.mean()))
+    pairs_v, pairs_h = 9 * 6, 10 * 5
+    expected = 0.002 * pairs_v / (pairs_v + pairs_h)
+    assert height_gradient_loss(flat, true, glass).item() == pytest.approx(expected, rel=1e-4)
+    stepped = true.clone()
+    stepped[:, 5:] += 0.05
+    assert height_gradient_loss(true, stepped, glass).item() == pytest.approx(0.0, abs=1e-7)
+    # only pairs inside the mask count; an image without any pair does not dilute the mean
+    two = torch.cat([true, true])
+    mask = torch.stack([glass[0], torch.zeros_like(glass[0])])
+    assert height_gradient_loss(torch.cat([flat, flat]), two, mask).item() == pytest.approx(expected, rel=1e-4)
+    assert height_gradient_loss(flat, true, torch.zeros_like(glass)).item() == 0.0
+
+
+def test_height_gradient_term_reads_the_height_and_the_plane():
+    """Through DFNetLoss: the camera 0.6 m above a flat table looking down, the glass's true depth
+    0.6 − h; the term compares the network's height part to those heights, and without a height
+    part or a plane it is an error, not a silent zero."""
+    b, h, w = 1, 8, 8
+    rows = torch.arange(h, dtype=torch.float32)
+    true_h = (0.004 * rows)[:, None].expand(h, w).clone()[None]
+    f = torch.full((b,), 500.0)
+    batch = {"depth_gt": 0.6 - true_h, "depth_gt_mask": torch.ones(b, h, w, dtype=torch.bool),
+             "loss_mask": torch.ones(b, h, w, dtype=torch.bool), "fx": f, "fy": f,
+             "cx": torch.full((b,), 3.5), "cy": torch.full((b,), 3.5),
+             "plane": torch.tensor([[0.0, 0.0, 1.0, 0.6]]), "plane_ok": torch.tensor([True])}
+    loss = DFNetLoss(LossConfig(beta=0.0, height_grad_weight=1.0))
+    right = {"depth": batch["depth_gt"], "height": true_h, "mask_logit": None}
+    flat = {"depth": batch["depth_gt"], "height": torch.zeros_like(true_h), "mask_logit": None}
+    assert loss(right, batch)[1]["loss_height_grad"] == pytest.approx(0.0, abs=1e-5)
+    assert loss(flat, batch)[1]["loss_height_grad"] == pytest.approx(0.004 * 56 / 112, rel=1e-3)
+    with pytest.raises(ValueError, match="height_grad_weight"):
+        loss(batch["depth_gt"], batch)
+    with pytest.raises(ValueError, match="height_grad_weight"):
+        loss(right, {k: v for k, v in batch.items() if k != "plane"})
+    with pytest.raises(ValueError, match="height_grad"):
+        LossConfig(height_grad_weight=-1.0)
 
 
 def test_loss_gradients_finite_with_holes():

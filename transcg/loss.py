@@ -113,6 +113,18 @@ class LossConfig:
     tall_weight: float = 0.0
     #: The height (metres) at which ``tall_weight`` reaches its full value.
     tall_scale_m: float = 0.15
+    #: Weight of a term on the *change* of height from pixel to pixel over the glass: the mean
+    #: |Δh − Δh_true| (metres per pixel) of horizontal and vertical neighbours that are both glass
+    #: (:func:`height_gradient_loss`; 0: none; a height target's ungated ``height``, and the batch's
+    #: table plane). Both depth terms score each pixel on its own, and where a pixel's height is
+    #: ambiguous (how tall is this glass?) the best guess regresses to the mean height: the
+    #: shoulders of tall glasses came out 5–15 cm low, on training frames as on validation ones
+    #: (docs/dfnet.md#a-loss-on-the-heights-slope-session-19). How fast the height grows up a wall
+    #: is a local fact of the wall, which this term teaches.
+    height_grad_weight: float = 0.0
+    #: Neighbours whose true heights differ by more than this (metres) are not compared: a rim
+    #: against the inside, one glass against the one behind it.
+    height_grad_max_step_m: float = 0.01
 
     def __post_init__(self):
         if not self.beta >= 0:
@@ -132,6 +144,9 @@ class LossConfig:
         if not (self.tall_weight >= 0 and self.tall_scale_m > 0):
             raise ValueError(f"LossConfig needs tall_weight >= 0 and tall_scale_m > 0 m, got "
                              f"{self.tall_weight}, {self.tall_scale_m}")
+        if not (self.height_grad_weight >= 0 and self.height_grad_max_step_m > 0):
+            raise ValueError(f"LossConfig needs height_grad_weight >= 0 and height_grad_max_step_m > 0 m, "
+                             f"got {self.height_grad_weight}, {self.height_grad_max_step_m}")
 
 
 class DFNetLoss(torch.nn.Module):
@@ -143,7 +158,8 @@ class DFNetLoss(torch.nn.Module):
     bool (the transparent mask, read when ``mask_weight`` is not 1 and for the gate's BCE) and
     ``fx, fy, cx, cy`` (B,). Returns ``(loss, parts)`` where parts is ``{"loss": ..,
     "loss_depth": .., "loss_normal": ..}`` (and ``"loss_mask"`` with a gate and
-    ``mask_bce_weight`` > 0, ``"loss_prediction"`` with ``prediction_weight`` > 0) as detached floats.
+    ``mask_bce_weight`` > 0, ``"loss_prediction"`` with ``prediction_weight`` > 0,
+    ``"loss_height_grad"`` with ``height_grad_weight`` > 0) as detached floats.
     """
 
     def __init__(self, config: LossConfig = LossConfig()):
@@ -153,6 +169,7 @@ class DFNetLoss(torch.nn.Module):
     def forward(self, pred, batch: dict) -> tuple[torch.Tensor, dict]:
         logit = pred.get("mask_logit") if isinstance(pred, dict) else None
         ungated = pred.get("prediction") if isinstance(pred, dict) and logit is not None else None
+        height = pred.get("height") if isinstance(pred, dict) else None
         pred = pred["depth"] if isinstance(pred, dict) else pred
         gt, mask = batch["depth_gt"], batch["loss_mask"].bool()
         weight = None
@@ -179,7 +196,21 @@ class DFNetLoss(torch.nn.Module):
                              self.config.front_weight)
             loss = loss + self.config.prediction_weight * l_p
             parts["loss_prediction"] = l_p.item()
+        if self.config.height_grad_weight > 0:
+            l_g = self._height_grad(height, gt, mask, batch)
+            loss = loss + self.config.height_grad_weight * l_g
+            parts["loss_height_grad"] = l_g.item()
         return loss, {"loss": loss.item(), **parts}
+
+    def _height_grad(self, height, gt: torch.Tensor, mask: torch.Tensor, batch: dict) -> torch.Tensor:
+        if height is None or "plane" not in batch:
+            raise ValueError("LossConfig.height_grad_weight needs a height target's parts (return_parts) "
+                             "and the batch's table plane (with_plane=True)")
+        gt = gt.detach().float()
+        rays = pixel_rays(batch["fx"], batch["fy"], batch["cx"], batch["cy"], gt.shape[-2], gt.shape[-1], gt)
+        true_height = height_from_depth(gt, batch["plane"].to(gt), rays)
+        glass = mask & batch["depth_gt_mask"].bool() & batch["plane_ok"].bool().reshape(-1, 1, 1)
+        return height_gradient_loss(height, true_height, glass, self.config.height_grad_max_step_m)
 
     def _tall_weight(self, gt: torch.Tensor, batch: dict) -> torch.Tensor | None:
         """(B, H, W) ``1 + tall_weight·min(h/tall_scale_m, 1)`` on the glass, 1 elsewhere and on
@@ -196,6 +227,35 @@ class DFNetLoss(torch.nn.Module):
         ramp = (height / cfg.tall_scale_m).clamp(0.0, 1.0)
         on = batch["depth_gt_mask"].bool() & batch["plane_ok"].bool().reshape(-1, 1, 1)
         return 1.0 + cfg.tall_weight * torch.where(on, ramp, torch.zeros_like(ramp))
+
+
+def height_gradient_loss(height: torch.Tensor, true_height: torch.Tensor, mask: torch.Tensor,
+                         max_step_m: float = 0.01) -> torch.Tensor:
+    """Mean |Δh − Δh_true| (metres per pixel) over the horizontal and vertical neighbour pairs that
+    both lie in ``mask`` and whose true heights differ by at most ``max_step_m``; per image, then
+    over the images that have such pairs (0 when none has).
+
+    height, true_height: (B, H, W) metres above the table; mask: (B, H, W) bool.
+    """
+    height, true_height = height.float(), true_height.float()
+    total = torch.zeros(height.shape[0], dtype=height.dtype, device=height.device)
+    count = torch.zeros_like(total)
+    for dim in (-1, -2):
+        d_pred, d_true = torch.diff(height, dim=dim), torch.diff(true_height, dim=dim)
+        pair = _both(mask, dim) & (d_true.abs() <= max_step_m) & torch.isfinite(d_true)
+        error = torch.where(pair, (d_pred - d_true.nan_to_num()).abs(), torch.zeros_like(d_pred))
+        total = total + error.sum(dim=(-2, -1))
+        count = count + pair.sum(dim=(-2, -1))
+    has = count > 0
+    if not bool(has.any()):
+        return height.sum() * 0.0  # keeps the graph
+    return (total[has] / count[has]).mean()
+
+
+def _both(mask: torch.Tensor, dim: int) -> torch.Tensor:
+    """Neighbour pairs along ``dim`` whose two pixels are both in ``mask`` (one shorter along it)."""
+    n = mask.shape[dim]
+    return mask.narrow(dim, 0, n - 1) & mask.narrow(dim, 1, n - 1)
 
 
 def mask_bce(logit: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

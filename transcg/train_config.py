@@ -85,6 +85,10 @@ class TrainConfig:
     #: Extra weight of a glass pixel by its true height (``LossConfig.tall_weight``, ``tall_scale_m``).
     tall_weight: float = 0.0
     tall_scale_m: float = 0.15
+    #: Weight of the height's pixel-to-pixel change on the glass (``LossConfig.height_grad_weight``,
+    #: ``height_grad_max_step_m``).
+    height_grad_weight: float = 0.0
+    height_grad_max_step_m: float = 0.01
     #: Share of the training crops centred on a transparent pixel (``crop_size`` only).
     mask_crop_prob: float = MASK_CROP_PROB
     #: Full-size training frames (spread evenly over the training set) that BatchNorm's running
@@ -129,7 +133,9 @@ class TrainConfig:
         return LossConfig(beta=self.beta, depth_norm=self.depth_norm, mask_weight=self.mask_weight,
                           huber_delta=self.huber_delta, mask_bce_weight=self.mask_bce_weight,
                           prediction_weight=self.prediction_weight, front_weight=self.front_weight,
-                          tall_weight=self.tall_weight, tall_scale_m=self.tall_scale_m)
+                          tall_weight=self.tall_weight, tall_scale_m=self.tall_scale_m,
+                          height_grad_weight=self.height_grad_weight,
+                          height_grad_max_step_m=self.height_grad_max_step_m)
 
     def variant_config(self) -> GatedHeightConfig | None:
         """The variant network's config (``model``'s size unless ``variant`` sets it), or None for DFNet."""
