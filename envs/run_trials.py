@@ -149,6 +149,7 @@ def make_trials_backend(opts: TrialsOptions):
     if opts.backend == "real":
         tracker = None if opts.tracker_pose is None else np.asarray(opts.tracker_pose, dtype=np.float64).reshape(4, 4)
         return backend_from_options("real", real_config=opts.real_config, execute=opts.execute,
+                                    preshape_margin_m=opts.planner.get("preshape_margin_m"),
                                     num_objects=opts.num_objects, drop_xyz=opts.drop_xyz,
                                     home_joints=opts.home_joints, T_world_tracker=tracker)[0]
     return backend_from_options(opts.backend, engine=opts.engine, camera=opts.camera, quality=opts.quality,
@@ -157,6 +158,7 @@ def make_trials_backend(opts: TrialsOptions):
                                 drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb,
                                 guarded_retry_m=opts.guarded_retry_m, guarded_approach_n=opts.guarded_approach_n,
                                 guarded_recenter_m=opts.guarded_recenter_m,
+                                preshape_margin_m=opts.planner.get("preshape_margin_m"),
                                 **({"reuse_still_m": None} if opts.render_every_capture else {}))[0]
 
 

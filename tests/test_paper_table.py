@@ -190,3 +190,32 @@ def test_render_every_capture_turns_the_reuse_off_in_sim_only(monkeypatch):
     assert "reuse_still_m" not in built[0] and built[1]["reuse_still_m"] is None
     with pytest.raises(ValueError, match="render-every-capture"):
         TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", render_every_capture=True)
+
+
+def test_the_planners_preshape_margin_is_also_the_opening_the_gripper_executes(monkeypatch):
+    """``--planner preshape_margin_m=M`` checks the fingers at the grasp width + M; the gripper must
+    then open to that width, not to the default 2 cm margin, on both backends."""
+    import envs.backends as backends_module
+    import envs.run_trials as run_trials_module
+    from envs.backends import backend_from_options
+    from envs.run_trials import TrialsOptions, make_trials_backend
+    from grasping.execute import PRESHAPE_MARGIN_M
+
+    from types import SimpleNamespace
+
+    made = []
+    camera = SimpleNamespace(real_config=SimpleNamespace(camera=SimpleNamespace(color_size=(640, 360))))
+    monkeypatch.setattr(backends_module, "make_backend", lambda name, config: made.append(config) or camera)
+    backend_from_options("sim", preshape_margin_m=0.04, guarded_approach_n=20.0)
+    backend_from_options("sim")
+    assert made[0].execute.preshape_margin_m == 0.04 and made[0].execute.guarded_approach_n == 20.0
+    assert made[1].execute.preshape_margin_m == PRESHAPE_MARGIN_M
+    backend_from_options("real", real_config="cell.json", preshape_margin_m=0.03)
+    assert made[2].execute_config.preshape_margin_m == 0.03
+    assert made[2].execute_config.approach_speed_mps == 0.05  # the real arm's slow defaults are kept
+
+    built = []
+    monkeypatch.setattr(run_trials_module, "backend_from_options", lambda name, **kw: built.append(kw) or (None,))
+    make_trials_backend(TrialsOptions(depths=("raw",), planner={"preshape_margin_m": 0.04}))
+    make_trials_backend(TrialsOptions(depths=("raw",)))
+    assert built[0]["preshape_margin_m"] == 0.04 and built[1]["preshape_margin_m"] is None

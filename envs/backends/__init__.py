@@ -32,7 +32,8 @@ def make_backend(name: str, config):
 
 def backend_from_options(name: str, *, real_config=None, execute: bool = False, num_objects=None,
                          object_names=None, drop_xyz=None, home_joints=None, T_world_tracker=None,
-                         guarded_retry_m=None, guarded_approach_n=None, guarded_recenter_m=None, **sim_options):
+                         guarded_retry_m=None, guarded_approach_n=None, guarded_recenter_m=None,
+                         preshape_margin_m=None, **sim_options):
     """A backend from the env's plain options, and its camera image size (width, height).
 
     ``sim_options`` are :class:`envs.backends.sim.SimBackendConfig` fields; ``real_config`` (a
@@ -41,8 +42,12 @@ def backend_from_options(name: str, *, real_config=None, execute: bool = False, 
     grasped objects are released (both backends); ``home_joints`` (6,) and ``T_world_tracker``
     (4×4) override the real config file's ``cell`` (checked against its workspace).
     ``guarded_retry_m``, ``guarded_approach_n`` and ``guarded_recenter_m`` (sim) set those
-    ``ExecuteConfig`` fields of the sim's execution.
+    ``ExecuteConfig`` fields of the sim's execution. ``preshape_margin_m`` (metres, both backends)
+    sets how much wider than the grasp the gripper opens before the approach
+    (``ExecuteConfig.preshape_margin_m``): the planner checks the fingers at that opening, so the two
+    must be the same number (``--planner preshape_margin_m=M`` sets both).
     """
+    preshape = {} if preshape_margin_m is None else {"preshape_margin_m": float(preshape_margin_m)}
     guards = {k: v for k, v in (("guarded_retry_m", guarded_retry_m), ("guarded_approach_n", guarded_approach_n),
                                 ("guarded_recenter_m", guarded_recenter_m)) if v is not None}
     if name == "real":
@@ -52,10 +57,13 @@ def backend_from_options(name: str, *, real_config=None, execute: bool = False, 
 
         count = num_objects if isinstance(num_objects, int) else (num_objects or (8, 8))[-1]
         tracker = None if T_world_tracker is None else tuple(map(tuple, T_world_tracker))
-        backend = make_backend("real", RealBackendConfig(
+        real = RealBackendConfig(
             config_path=real_config, execute=execute, num_objects=int(count),
             drop_xyz_m=None if drop_xyz is None else tuple(drop_xyz),
-            home_joints=None if home_joints is None else tuple(home_joints), T_world_tracker=tracker))
+            home_joints=None if home_joints is None else tuple(home_joints), T_world_tracker=tracker)
+        if preshape:
+            real = dataclasses.replace(real, execute_config=dataclasses.replace(real.execute_config, **preshape))
+        backend = make_backend("real", real)
         return backend, tuple(backend.real_config.camera.color_size)
     if execute:
         raise ValueError("execute applies to backend='real' only")
@@ -67,6 +75,6 @@ def backend_from_options(name: str, *, real_config=None, execute: bool = False, 
         sim_options["drop_xyz"] = tuple(drop_xyz)
     config = SimBackendConfig(num_objects=num_objects, object_names=None if object_names is None else tuple(object_names),
                               **sim_options)
-    if guards:
-        config = dataclasses.replace(config, execute=dataclasses.replace(config.execute, **guards))
+    if guards or preshape:
+        config = dataclasses.replace(config, execute=dataclasses.replace(config.execute, **guards, **preshape))
     return make_backend(name, config), tuple(config.image_size)
