@@ -55,11 +55,12 @@ demo: $(STAMP)
 	$(PY) scripts/demo.py
 
 # The standing DFNet job (docs/dfnet.md#the-standing-job): resumes the dataset generation, then the
-# training, detached from the shell (nice 19, one thread); rerun it to continue. Log: runs/standing/job.log.
+# training, detached from the shell (nice 19, one thread); rerun it to continue. Log: $(STANDING_RUN)/job.log.
+STANDING_RUN ?= runs/standing-wide
 standing-job: $(STAMP)
-	mkdir -p runs/standing
-	setsid nohup scripts/standing_job.sh >> runs/standing/job.log 2>&1 < /dev/null &
-	@echo "standing job started; tail -f runs/standing/job.log"
+	mkdir -p $(STANDING_RUN)
+	STANDING_RUN=$(STANDING_RUN) setsid nohup scripts/standing_job.sh >> $(STANDING_RUN)/job.log 2>&1 < /dev/null &
+	@echo "standing job started; tail -f $(STANDING_RUN)/job.log"
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -17,7 +17,12 @@ cd "$(dirname "$0")/.."
 # had stopped improving), since a finished generation cannot grow; the first part's test split is the
 # run's test split (the other parts' test scenes hold the novel objects, so they are never trained on).
 DATA=${STANDING_DATA:-data/standing-trials}
-RUN=${STANDING_RUN:-runs/standing}
+# The run and its schedule. Since session 19: a wider GatedHeightDFNet (hidden 96, growth 16) from
+# scratch (scripts/standing_job.json); the run that continued the shipped network until then,
+# runs/standing, finished its 60 epochs (scripts/standing_finetune.json; STANDING_RUN=runs/standing
+# STANDING_CONFIG=scripts/standing_finetune.json reruns it).
+RUN=${STANDING_RUN:-runs/standing-wide}
+CONFIG=${STANDING_CONFIG:-scripts/standing_job.json}
 SCENES=${STANDING_SCENES:-12}
 PERSPECTIVES=${STANDING_PERSPECTIVES:-2}
 SEEDS=${STANDING_SEEDS:-$(seq -s " " 11 34)}
@@ -52,14 +57,20 @@ for seed in $SEEDS; do
   parts+=("$part")
 done
 
-# The run continues the shipped network. It starts from a copy taken when the run begins, so that a
-# promotion during the run changes neither its start nor the lineage a model card counts from it.
-INIT=$RUN/init.safetensors
-if [ ! -e "$INIT" ]; then
-  cp "${STANDING_INIT:-transcg/weights/dfnet.safetensors}" "$INIT.tmp" && mv "$INIT.tmp" "$INIT"
+# A run whose config names init_weights (or STANDING_INIT=W) starts from a copy of them taken when the
+# run begins, so that a promotion during the run changes neither its start nor the lineage a model
+# card counts from it; a config without them starts from scratch.
+START=${STANDING_INIT:-$("$PY" -c 'import json, sys; print(json.load(open(sys.argv[1])).get("init_weights") or "")' "$CONFIG")}
+init=()
+if [ -n "$START" ]; then
+  INIT=$RUN/init.safetensors
+  if [ ! -e "$INIT" ]; then
+    cp "$START" "$INIT.tmp" && mv "$INIT.tmp" "$INIT"
+  fi
+  init=(--init-weights "$INIT")
 fi
-echo "$(date -u +%FT%TZ) standing job: training in $RUN on ${parts[*]} (resumes from $RUN/checkpoints, else starts from $INIT)"
+echo "$(date -u +%FT%TZ) standing job: training in $RUN ($CONFIG) on ${parts[*]} (resumes from $RUN/checkpoints, else starts from ${INIT:-scratch})"
 extra=(); [ ${#parts[@]} -gt 1 ] && extra=(--extra-data-roots "${parts[@]:1}")
-nice -n 19 "$PY" scripts/train_dfnet.py --config scripts/standing_job.json --data-root "${parts[0]}" "${extra[@]}" \
-  --init-weights "$INIT" --out-dir "$RUN" --cache-dir "$RUN/cache" --threads 1 --num-workers 1 --no-progress
-echo "$(date -u +%FT%TZ) standing job: done (the schedule in scripts/standing_job.json is complete)"
+nice -n 19 "$PY" scripts/train_dfnet.py --config "$CONFIG" --data-root "${parts[0]}" "${extra[@]}" "${init[@]}" \
+  --out-dir "$RUN" --cache-dir "$RUN/cache" --threads 1 --num-workers 1 --no-progress
+echo "$(date -u +%FT%TZ) standing job: done (the schedule in $CONFIG is complete)"

@@ -427,13 +427,21 @@ def test_recalibrate_script_changes_only_the_batchnorm_statistics(tiny_root, tmp
     assert meta["bn_recalibration"]["frames"] == 3 and meta["epoch"] == 0  # the source's metadata kept
 
 
-def test_the_standing_jobs_config_is_a_valid_train_config():
-    """scripts/standing_job.json is read only by a detached background job: a key that TrainConfig
-    does not know, or a value it refuses, would otherwise surface hours later in runs/standing/job.log."""
-    values = json.loads((Path(__file__).parents[1] / "scripts" / "standing_job.json").read_text())
+@pytest.mark.parametrize("name", ["standing_job.json", "standing_finetune.json"])
+def test_the_standing_jobs_configs_are_valid_train_configs(name):
+    """The standing job's configs are read only by a detached background job: a key that TrainConfig
+    does not know, or a value it refuses, would otherwise surface hours later in its job.log; a
+    backbone that does not fit its init_weights, at its first epoch."""
+    values = json.loads((Path(__file__).parents[1] / "scripts" / name).read_text())
     config = TrainConfig.from_dict({**values, "data_root": "data/standing-trials", "out_dir": "runs/standing"})
     assert config.variant_config().gate and config.needs_plane()
     assert config.loss_config().front_weight == values.get("front_weight", 1.0)
+    if config.init_weights is not None:
+        from transcg.weights_io import load_dfnet
+
+        start = load_dfnet(Path(__file__).parents[1] / config.init_weights)
+        size = {k: start.config[k] for k in ("hidden", "num_layers", "growth")}
+        assert size == {k: getattr(config.variant_config(), k) for k in size}
 
 
 def test_training_lineage_counts_every_run_a_weights_file_continues(tmp_path):
