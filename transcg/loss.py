@@ -120,7 +120,8 @@ class LossConfig:
     #: ambiguous (how tall is this glass?) the best guess regresses to the mean height: the
     #: shoulders of tall glasses came out 5–15 cm low, on training frames as on validation ones
     #: (docs/dfnet.md#a-loss-on-the-heights-slope-session-19). How fast the height grows up a wall
-    #: is a local fact of the wall, which this term teaches.
+    #: is a local fact of the wall, which this term teaches. Measured (session 19): at 1 it did not
+    #: lift the tall glass, it put it 1–3 cm lower; off by default.
     height_grad_weight: float = 0.0
     #: Neighbours whose true heights differ by more than this (metres) are not compared: a rim
     #: against the inside, one glass against the one behind it.
