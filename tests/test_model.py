@@ -360,7 +360,7 @@ def test_tall_weight_charges_the_glass_by_its_true_height():
 def test_height_gradient_loss_charges_a_flattened_wall_not_a_shifted_one():
     """A glass wall whose true height climbs 2 mm a row, 10 rows: a prediction shifted by a constant
     costs nothing (only the change is compared), one flattened to its mean costs the 2 mm slope on
-    every vertical pair (half of the pairs, the horizontal ones agree), and a 5 cm step in the truth
+    every vertical pair (54 of the 104 pairs; the horizontal ones agree), and a 5 cm step in the truth
     (a rim against the inside) is not compared."""
     rows = torch.arange(10, dtype=torch.float32)
     true = (0.002 * rows)[:, None].expand(10, 6).clone()[None]

@@ -199,9 +199,9 @@ def test_the_planners_preshape_margin_is_also_the_opening_the_gripper_executes(m
     import envs.run_trials as run_trials_module
     from envs.backends import backend_from_options
     from envs.run_trials import TrialsOptions, make_trials_backend
-    from grasping.execute import PRESHAPE_MARGIN_M
-
     from types import SimpleNamespace
+
+    from grasping.execute import PRESHAPE_MARGIN_M
 
     made = []
     camera = SimpleNamespace(real_config=SimpleNamespace(camera=SimpleNamespace(color_size=(640, 360))))

@@ -207,11 +207,8 @@ class DFNetLoss(torch.nn.Module):
         if height is None or "plane" not in batch:
             raise ValueError("LossConfig.height_grad_weight needs a height target's parts (return_parts) "
                              "and the batch's table plane (with_plane=True)")
-        gt = gt.detach().float()
-        rays = pixel_rays(batch["fx"], batch["fy"], batch["cx"], batch["cy"], gt.shape[-2], gt.shape[-1], gt)
-        true_height = height_from_depth(gt, batch["plane"].to(gt), rays)
         glass = mask & batch["depth_gt_mask"].bool() & batch["plane_ok"].bool().reshape(-1, 1, 1)
-        return height_gradient_loss(height, true_height, glass, self.config.height_grad_max_step_m)
+        return height_gradient_loss(height, _true_height(gt, batch), glass, self.config.height_grad_max_step_m)
 
     def _tall_weight(self, gt: torch.Tensor, batch: dict) -> torch.Tensor | None:
         """(B, H, W) ``1 + tall_weight·min(h/tall_scale_m, 1)`` on the glass, 1 elsewhere and on
@@ -222,12 +219,16 @@ class DFNetLoss(torch.nn.Module):
         if "plane" not in batch:
             raise ValueError("LossConfig.tall_weight needs the batch's table plane (a height target's "
                              "dataset, with_plane=True)")
-        gt = gt.detach().float()
-        rays = pixel_rays(batch["fx"], batch["fy"], batch["cx"], batch["cy"], gt.shape[-2], gt.shape[-1], gt)
-        height = height_from_depth(gt, batch["plane"].to(gt), rays)
-        ramp = (height / cfg.tall_scale_m).clamp(0.0, 1.0)
+        ramp = (_true_height(gt, batch) / cfg.tall_scale_m).clamp(0.0, 1.0)
         on = batch["depth_gt_mask"].bool() & batch["plane_ok"].bool().reshape(-1, 1, 1)
         return 1.0 + cfg.tall_weight * torch.where(on, ramp, torch.zeros_like(ramp))
+
+
+def _true_height(gt: torch.Tensor, batch: dict) -> torch.Tensor:
+    """(B, H, W) metres above the batch's table plane of each pixel's true point (gt (B, H, W) m)."""
+    gt = gt.detach().float()
+    rays = pixel_rays(batch["fx"], batch["fy"], batch["cx"], batch["cy"], gt.shape[-2], gt.shape[-1], gt)
+    return height_from_depth(gt, batch["plane"].to(gt), rays)
 
 
 def height_gradient_loss(height: torch.Tensor, true_height: torch.Tensor, mask: torch.Tensor,
