@@ -20,7 +20,9 @@ was lifted), ``PreShape.open_to(width_m)`` on the gripper (open only to the gras
 the gripper opens and approaches up to that much deeper, stopping at its first contact force, and
 closes again; an arm without it is an error when the option is set, not a silent plain attempt),
 ``OneSidedContact.one_sided_contact()`` on the gripper (``guarded_recenter_m``: which way to move
-over when the guarded approach stopped on one finger only).
+over when the guarded approach stopped on one finger only; with it, such a stop also records the
+touching pad's tip as ``details["touch_world"]``, a point of the object's real surface that a
+planner can use on its next try, ``grasping.touch``).
 """
 
 from __future__ import annotations
@@ -240,8 +242,10 @@ def execute_grasp(rig: Rig, grasp: Grasp, config: ExecuteConfig = ExecuteConfig(
     if config.guarded_approach_n is None:
         res = rig.arm.move_linear(T_base_world @ T_goal, config.approach_speed_mps, config.accel_mps2)
     else:
-        res, T_goal = _approach_guarded(rig, T_goal, config)
+        res, T_goal, touch = _approach_guarded(rig, T_goal, config)
         details = {**details, "approach": res.message}
+        if touch is not None:
+            details["touch_world"] = touch
     details = _note_contacts(details, res)
     if not res.completed:
         return _fail_motion("approach", res, details, "collision", "unreachable")
@@ -291,17 +295,27 @@ def _retry_deeper(rig: Rig, T_goal: np.ndarray, width_m: float, config: ExecuteC
 
 def _approach_guarded(rig: Rig, T_goal: np.ndarray, config: ExecuteConfig):
     """Approach the world TCP goal ``T_goal`` as a guarded move (``guarded_approach_n``); stopped
-    on a contact more than 1 mm short of it, back off. Returns the last motion's result and the
-    world TCP pose to close and lift from."""
+    on a contact more than 1 mm short of it, back off. Returns the last motion's result, the world
+    TCP pose to close and lift from, and where one finger alone was stopped (:func:`_touch_point`,
+    else ``None``)."""
     res = rig.arm.move_until_contact(np.linalg.inv(rig.T_world_base) @ T_goal, config.approach_speed_mps,
                                      config.accel_mps2, config.guarded_approach_n)
     short = -_past(rig, T_goal)
     if not res.completed or short < 1e-3:
-        return res, T_goal
-    towards = rig.gripper.one_sided_contact() if config.guarded_recenter_m is not None else None
-    if towards is not None:
-        return _recenter(rig, res, T_goal, towards, config)
-    return _back_off_to(rig, res, T_goal @ approach_offset(-short - config.guard_backoff_m), config)
+        return res, T_goal, None
+    towards = rig.gripper.one_sided_contact() if isinstance(rig.gripper, OneSidedContact) else None
+    touch = None if towards is None else _touch_point(rig, towards)
+    if towards is not None and config.guarded_recenter_m is not None:
+        return (*_recenter(rig, res, T_goal, towards, config), touch)
+    return (*_back_off_to(rig, res, T_goal @ approach_offset(-short - config.guard_backoff_m), config), touch)
+
+
+def _touch_point(rig: Rig, towards: np.ndarray) -> tuple:
+    """Where the one finger that stopped the approach touches (world, metres, as a JSON-ready
+    tuple): the pad tip of that finger, half the opening from the TCP (the open pad tips' centre)
+    along ``towards``. A point the object's real surface passes through, whatever the depth said."""
+    p = (rig.T_world_base @ rig.arm.tcp_pose())[:3, 3] + np.asarray(towards, dtype=np.float64) * rig.gripper.width() / 2
+    return tuple(float(v) for v in p)
 
 
 def _recenter(rig: Rig, first: MotionResult, T_goal: np.ndarray, towards: np.ndarray, config: ExecuteConfig):

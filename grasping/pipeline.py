@@ -45,6 +45,7 @@ from grasping.execute import PRESHAPE_MARGIN_M
 from grasping.grasp_group import Grasp, GraspGroup
 from grasping.pointcloud import CloudConfig, depth_to_cloud, voxel_downsample
 from grasping.robot_model import GRIPPER_STROKE_M, PAD_TIP_ADVANCE_M
+from grasping.touch import TouchConfig, touch_corrected
 from transcg.geometry import backproject, transform_points
 
 DETECTORS = ("analytic", "learned")
@@ -106,6 +107,10 @@ class PipelineConfig:
             hears each outcome through :meth:`GraspPipeline.report`). A scene an attempt left
             still gives the same frame again, and the same depth and grasp with it; a real cell
             would not repeat a grasp that just failed. None: off (Table V's planner).
+        touch_max_m: correct the depth by where a finger was stopped (``grasping.touch``): after a
+            guarded approach that one finger stopped short on an object, that object's invented
+            depth is moved onto the touch, by at most this many metres, for the rest of the
+            experiment. Needs ``--guarded-approach`` (the touches come from it). None: off.
         max_candidates: at most this many ranked grasps are tested for reachability.
         min_score: grasps scoring below this are ignored.
     """
@@ -128,6 +133,7 @@ class PipelineConfig:
     preshape_margin_m: float = PRESHAPE_MARGIN_M
     ray_approach_max_deg: float | None = None
     avoid_failed_m: float | None = None
+    touch_max_m: float | None = None
     max_candidates: int = 50
     min_score: float = 0.0
 
@@ -139,6 +145,8 @@ class PipelineConfig:
             raise ValueError("num_points and max_candidates must be >= 1")
         if self.avoid_failed_m is not None and not self.avoid_failed_m > 0:
             raise ValueError(f"avoid_failed_m must be > 0 metres or None, got {self.avoid_failed_m}")
+        if self.touch_max_m is not None:
+            TouchConfig(max_shift_m=self.touch_max_m)  # raises on a bound it cannot use
         if self.ray_approach_max_deg is not None and not 0 < self.ray_approach_max_deg <= 90:
             raise ValueError(f"ray_approach_max_deg must be in (0, 90] degrees or None, got {self.ray_approach_max_deg}")
         if not all(a < b for a, b in zip(self.workspace_min, self.workspace_max)):
@@ -341,16 +349,39 @@ def select_grasp(grasps: GraspGroup, T_world_cam: np.ndarray, config: PipelineCo
     rank = grasps.scores - config.width_penalty_per_m * grasps.widths
     idx = np.nonzero(ok)[0]
     idx = idx[np.argsort(-rank[idx], kind="stable")]
-    if cloud_cam is not None and config.body_clearance and len(idx):
-        voxels = voxel_downsample(np.asarray(cloud_cam), CLEARANCE_VOXEL_M)  # once for both checks
-        idx = idx[body_clear(grasps[idx], T, voxels)]
-        if len(idx):
-            idx = idx[fingers_clear(grasps[idx], voxels, config.preshape_margin_m)]
-    for i in idx[: config.max_candidates]:
+    tested = 0
+    for i in _clear_in_rank_order(grasps, idx, T, config, cloud_cam):
         grasp = grasps.grasp(i).transformed(T)
         if reachable is None or reachable(grasp):
             return grasp
+        tested += 1
+        if tested == config.max_candidates:
+            break
     return None
+
+
+#: Ranked grasps whose clearance is checked at a time: the best few usually pass, and the body check
+#: of every candidate (hundreds × the cloud) was a quarter of a planning step (scripts/bench_trials.py).
+CLEARANCE_CHUNK = 32
+
+
+def _clear_in_rank_order(grasps: GraspGroup, idx: np.ndarray, T_world_cam: np.ndarray, config: PipelineConfig,
+                         cloud_cam: np.ndarray | None):
+    """The indices ``idx`` (rank order) of the grasps that pass :func:`body_clear` and
+    :func:`fingers_clear` (all of ``idx`` without a cloud or ``config.body_clearance``), checked
+    :data:`CLEARANCE_CHUNK` at a time as the caller asks for more."""
+    if cloud_cam is None or not config.body_clearance:
+        yield from idx
+        return
+    voxels = None
+    for s in range(0, len(idx), CLEARANCE_CHUNK):
+        if voxels is None:
+            voxels = voxel_downsample(np.asarray(cloud_cam), CLEARANCE_VOXEL_M)  # once for both checks
+        chunk = idx[s:s + CLEARANCE_CHUNK]
+        chunk = chunk[body_clear(grasps[chunk], T_world_cam, voxels)]
+        if len(chunk):
+            chunk = chunk[fingers_clear(grasps[chunk], voxels, config.preshape_margin_m)]
+        yield from chunk
 
 
 def depth_figures(depth_m: np.ndarray, frame: Frame) -> dict:
@@ -380,18 +411,23 @@ class GraspPipeline:
         self.calls = 0
         self.last: dict = {}
         self.failed: list[np.ndarray] = []  # contact centres (world) of this experiment's failed grasps
+        self.touches: list[np.ndarray] = []  # where a finger alone stopped an approach (world), this experiment
 
     def reseed(self, seed: int) -> None:
         """Start a new experiment: call ``n`` from now on samples with ``seed + n``, and no grasp
         has failed yet."""
         self.seed, self.calls = int(seed), 0
-        self.failed = []
+        self.failed, self.touches = [], []
 
-    def report(self, grasp: Grasp, success: bool) -> None:
+    def report(self, grasp: Grasp, success: bool, touch_world=None) -> None:
         """Hear how an executed grasp (world frame) went (``grasping.trials.run_experiment`` calls
-        it): a failed one's contact centre is avoided from now on when ``config.avoid_failed_m`` is set."""
+        it): a failed one's contact centre is avoided from now on when ``config.avoid_failed_m`` is
+        set; ``touch_world`` (3,), where one finger stopped its approach
+        (``GraspOutcome.details["touch_world"]``), corrects the depth when ``config.touch_max_m`` is set."""
         if not success:
             self.failed.append(grasp.tcp_pose()[:3, 3].copy())
+        if touch_world is not None:
+            self.touches.append(np.asarray(touch_world, dtype=np.float64).reshape(3))
 
     def grasps(self, frame: Frame) -> GraspGroup:
         """All planned grasps (camera frame, best first) for ``frame``; also fills ``last``
@@ -400,6 +436,9 @@ class GraspPipeline:
         self.calls += 1
         depth = self.depth_source(frame, seed)
         cfg = self.config
+        if cfg.touch_max_m is not None and self.touches:
+            depth = touch_corrected(depth, frame.depth_m, frame.K, frame.T_world_cam, self.touches,
+                                    TouchConfig(max_shift_m=cfg.touch_max_m))
         mask = workspace_mask(depth, frame.K, frame.T_world_cam, cfg.workspace_min, cfg.workspace_max)
         self.last = {"depth_m": depth, "mask": mask, **depth_figures(depth, frame)}
         if mask.sum() < 32:

@@ -292,7 +292,8 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
             experiment then ends with ``"no_grasp"``). A policy with a ``last`` dict (as
             ``grasping.pipeline.GraspPipeline``) that holds ``phantom_fraction``,
             ``phantom_off_glass`` or ``glass_rmse_m`` has them recorded with the attempt; one
-            with a ``report(grasp, success)`` method hears each attempt's outcome.
+            with a ``report(grasp, success, touch_world=None)`` method hears each attempt's
+            outcome (and where one finger stopped the approach, ``grasping.execute``).
         index, seed: recorded with the experiment.
         on_attempt: called after each attempt (progress bars, image strips).
         on_plan: called with the frame and the policy's grasp (or ``None``) before the grasp is
@@ -321,7 +322,11 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
         result = table.attempt(grasp, frame)
         state.record(result)
         if hasattr(policy, "report"):
-            policy.report(grasp, bool(result.outcome.success))
+            touch = result.outcome.details.get("touch_world")  # only guarded approaches give one
+            if touch is None:
+                policy.report(grasp, bool(result.outcome.success))
+            else:
+                policy.report(grasp, bool(result.outcome.success), touch_world=touch)
         rec = _record(index, state.attempts, result, grasp, time.perf_counter() - start,
                       getattr(policy, "last", None) or {})
         records.append(rec)

@@ -39,6 +39,28 @@ def test_select_grasp_skips_grasps_whose_opened_fingers_hit_the_cloud():
     np.testing.assert_allclose(select_grasp(grasps, T_world_cam, tight, cloud_cam=wall).pose[:3, 3], centres[0])
 
 
+
+def test_select_grasp_checks_clearance_past_the_first_chunk_and_caps_the_reachability_tests():
+    """80 ranked grasps in a row along x, the 40 best with a wall beside them: the clearance is
+    checked a chunk at a time (grasping.pipeline.CLEARANCE_CHUNK), so the choice is the best clear
+    grasp, and at most ``max_candidates`` clear grasps are tested for reachability."""
+    from grasping.pipeline import CLEARANCE_CHUNK
+
+    R_down = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    n, blocked = 80, 40
+    assert blocked > CLEARANCE_CHUNK
+    centres = np.stack([np.arange(n) * 0.3, np.zeros(n), np.full(n, 0.5)], axis=1)
+    grasps = GraspGroup.from_components(np.linspace(0.9, 0.5, n), 0.02, 0.02, 0.01, np.repeat(R_down[None], n, 0),
+                                        centres)
+    wall = np.concatenate([_wall(0.024) @ R_down.T + c for c in centres[:blocked]])
+    config = PipelineConfig(depth="gt", min_tip_z_m=-10.0, max_approach_z=1.0, max_candidates=5)
+    np.testing.assert_allclose(select_grasp(grasps, np.eye(4), config, cloud_cam=wall).pose[:3, 3], centres[blocked])
+    asked = []
+    never = lambda g: asked.append(g.pose[0, 3]) and False  # noqa: E731
+    assert select_grasp(grasps, np.eye(4), config, reachable=never, cloud_cam=wall) is None
+    np.testing.assert_allclose(asked, centres[blocked:blocked + 5, 0])
+
+
 def _rotation(approach, closing) -> np.ndarray:
     x = np.asarray(approach, float) / np.linalg.norm(approach)
     y = np.asarray(closing, float) - np.dot(closing, x) * x

@@ -422,6 +422,9 @@ def test_guarded_recenter_moves_a_grasp_whose_finger_landed_on_the_box(engine):
     guarded = ExecuteConfig(min_width_m=0.0, guarded_approach_n=20.0)
     plain = execute_grasp(_rig(engine, box_object())[0], off, guarded)
     assert plain.kind == "empty" and plain.details["approach"].startswith("stopped at contact"), plain
+    # the touching pad's tip is recorded on the box's top face (z = 40 mm, |y| < 20 mm), for a planner's next try
+    x, y, z = plain.details["touch_world"]
+    assert abs(z - 0.04) < 0.005 and abs(y) < 0.02 and abs(x) < 0.02, plain.details["touch_world"]
     recenter = ExecuteConfig(min_width_m=0.0, guarded_approach_n=20.0, guarded_recenter_m=0.03)
     rig, world = _rig(engine, box_object())
     out = execute_grasp(rig, off, recenter)
@@ -430,6 +433,7 @@ def test_guarded_recenter_moves_a_grasp_whose_finger_landed_on_the_box(engine):
     assert world.object_pose(5)[2, 3] > 0.13
     centred = execute_grasp(_rig(engine, box_object())[0], Grasp(_pose(R_DOWN, [0, 0, 0.01]), 0.05, 0.02), recenter)
     assert centred.success and centred.details["approach"].count("stopped at contact") == 1, centred
+    assert "touch_world" not in centred.details  # both pads met the table: no one-sided touch
     with pytest.raises(ValueError, match="guarded_recenter_m"):
         ExecuteConfig(guarded_recenter_m=0.03)  # needs the guarded approach
     with pytest.raises(ValueError, match="guarded_recenter_m"):
