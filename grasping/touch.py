@@ -2,19 +2,22 @@
 
 The guarded approach (``ExecuteConfig.guarded_approach_n``) stops at the first contact force. When
 one finger alone stopped it, short of the planned depth, the grasp had aimed at a surface that lies
-behind the real one: the completed depth of transparent objects sits behind the truth on tall
-glass (docs/dfnet.md). The pad tip of that finger (``GraspOutcome.details["touch_world"]``) is a
-point of the object's real surface. The depth source invents the object's depth where the sensor
-failed, and invents it with one error for the whole object far more than pixel by pixel, so the
-correction moves the whole invented region around the touch towards the camera, along its rays, by
-the depth the touch says it is off. A grasp planned on the corrected depth then aims at the object
-where it is, instead of landing a finger on it again.
+behind the real one: the completed depth of transparent objects puts tall glass too low (its
+heights regress to the mean, docs/dfnet.md). The pad tip of that finger
+(``GraspOutcome.details["touch_world"]``) is a point of the object's real surface. The correction
+stretches the heights of the invented region under the touch, above the table (world z = 0), by the
+ratio of the touch's height to the height the completion gave there, each pixel along its own ray:
+the object's foot stays on the table and its top rises to the touch. (A first version moved the
+whole region towards the camera by the touch's depth offset: the foot then floated above the table,
+and the validation trials closed on nothing more often, 217 times in 375 attempts against 142 in
+297; docs/trials.md.) A grasp planned on the corrected depth aims at the object where it is, instead
+of landing a finger on it again.
 
 What counts as invented: a pixel whose depth the sensor did not measure or measured more than
 ``changed_m`` away; the region is the connected set of such pixels under the touch, within
 ``radius_m`` (world, horizontally) of it, as no object of the catalogue is wider. A touch that
-lands where nothing was invented (an opaque object, the sensor's own depth), or says the depth is
-off by more than ``max_shift_m`` or towards the back, changes nothing.
+lands where nothing was invented (an opaque object, the sensor's own depth), lies behind the
+completed surface, or says it is off by more than ``max_shift_m`` along the ray, changes nothing.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ class TouchConfig:
         radius_m: the region keeps pixels whose completed point lies within this horizontal
             distance (world xy) of the touch.
         window_px: the touch's pixel looks this far (half-width) for invented pixels.
+        min_height_m: a completed height below this at the touch (the table's) is not stretched.
     """
 
     max_shift_m: float = 0.2
@@ -46,6 +50,7 @@ class TouchConfig:
     changed_m: float = 0.01
     radius_m: float = 0.08
     window_px: int = 6
+    min_height_m: float = 0.01
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_shift_m < self.max_shift_m:
@@ -58,7 +63,7 @@ class TouchConfig:
 
 def touch_corrected(depth_m: np.ndarray, raw_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
                     touches_world, config: TouchConfig = TouchConfig()) -> np.ndarray:
-    """The completed depth with each touch's invented region moved onto the touch.
+    """The completed depth with each touch's invented region stretched up to the touch.
 
     Args:
         depth_m: (H, W) completed depth, metres (0 = none).
@@ -66,8 +71,8 @@ def touch_corrected(depth_m: np.ndarray, raw_m: np.ndarray, K: np.ndarray, T_wor
         K: 3×3 intrinsics; T_world_cam: 4×4 camera pose (OpenCV axes).
         touches_world: (N, 3) touch points in the world frame, metres (any order; applied in turn).
     Returns:
-        (H, W) float32 depth: a copy, changed only in the touched regions (each by one z-shift,
-        i.e. along the pixels' rays).
+        (H, W) float32 depth: a copy, changed only in the touched regions, where each pixel's
+        height above the table (world z = 0) is stretched by one factor along its ray.
     """
     depth = np.asarray(depth_m, dtype=np.float32)
     check_shape(depth, (None, None), "depth_m")
@@ -81,38 +86,43 @@ def touch_corrected(depth_m: np.ndarray, raw_m: np.ndarray, K: np.ndarray, T_wor
         return out
     T = np.asarray(T_world_cam, dtype=np.float64)
     K = np.asarray(K, dtype=np.float64)
+    # world height per unit of depth along each pixel's ray: z_world = T[2, 3] + depth · rise
+    v, u = np.mgrid[:depth.shape[0], :depth.shape[1]]
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(u.shape)], axis=-1)
+    rise = rays @ T[2, :3]
     for p_world in touches:
-        region, shift = _touched_region(out, raw, K, T, p_world, config)
+        region, scale = _touched_region(out, raw, K, T, rise, p_world, config)
         if region is not None:
-            out[region] = out[region] - shift
+            # along the ray to the height scale · z: depth' = scale · depth + (scale − 1) · z_cam / rise
+            out[region] = scale * out[region] + (scale - 1.0) * T[2, 3] / rise[region]
     return out
 
 
-def _touched_region(depth, raw, K, T_world_cam, p_world, config: TouchConfig):
-    """(mask, z-shift) of the invented region under one touch, or (None, 0) when it corrects nothing."""
+def _touched_region(depth, raw, K, T_world_cam, rise, p_world, config: TouchConfig):
+    """(mask, height scale) of the invented region under one touch, or (None, 1) when it corrects nothing."""
     h, w = depth.shape
     p_cam = np.linalg.inv(T_world_cam)[:3] @ np.append(p_world, 1.0)
     if p_cam[2] <= 0:
-        return None, 0.0
+        return None, 1.0
     u, v = (K @ (p_cam / p_cam[2]))[:2]
     cu, cv, r = int(round(u)), int(round(v)), config.window_px
     if not (0 <= cu < w and 0 <= cv < h):
-        return None, 0.0
+        return None, 1.0
     invented = (depth > 0) & ((raw <= 0) | (np.abs(depth - raw) > config.changed_m))
     labels, _ = ndimage.label(invented)
-    window = labels[max(cv - r, 0):cv + r + 1, max(cu - r, 0):cu + r + 1]
+    rows, cols = slice(max(cv - r, 0), cv + r + 1), slice(max(cu - r, 0), cu + r + 1)
+    window = labels[rows, cols]
     found = window[window > 0]
     if found.size == 0:
-        return None, 0.0
+        return None, 1.0
     label = np.bincount(found).argmax()  # the region that fills most of the touch's window
-    near = window == label
-    under = depth[max(cv - r, 0):cv + r + 1, max(cu - r, 0):cu + r + 1][near]
-    shift = float(np.median(under)) - float(p_cam[2])  # > 0: the invented surface lies behind the touch
-    if not config.min_shift_m <= shift <= config.max_shift_m:
-        return None, 0.0
-    region = labels == label
+    under = float(np.median(depth[rows, cols][window == label]))
+    shift = under - float(p_cam[2])  # > 0: the invented surface lies behind the touch
+    z_under = T_world_cam[2, 3] + under * rise[cv, cu]  # the completion's height there
+    if not (config.min_shift_m <= shift <= config.max_shift_m and z_under > config.min_height_m):
+        return None, 1.0
+    region = (labels == label) & (rise < 0)  # rays that descend towards the table
     points = backproject(np.where(region, depth, 0.0), K)  # (H, W, 3) camera frame
     xy = points[region] @ T_world_cam[:3, :3].T[:, :2] + T_world_cam[:2, 3]
-    keep = np.linalg.norm(xy - np.asarray(p_world)[:2], axis=1) <= config.radius_m
-    region[region] = keep
-    return region, shift
+    region[region] = np.linalg.norm(xy - np.asarray(p_world)[:2], axis=1) <= config.radius_m
+    return region, float(p_world[2]) / z_under

@@ -44,6 +44,19 @@ def test_a_touch_on_the_glass_moves_its_invented_depth_onto_the_touch_and_nothin
     assert out.dtype == np.float32 and out is not completed
 
 
+
+def test_the_heights_under_the_touch_are_stretched_so_the_foot_stays_on_the_table():
+    """A completed glass whose heights run from 2 to 5 cm across its rows (a wall flattened, as
+    the network's regression to the mean makes it), touched at its top at 10 cm: every height is
+    doubled along its ray, so the lowest row rises to 4 cm, not by the top's 5 cm."""
+    raw, completed = _scene()
+    heights = np.linspace(0.02, 0.05, 20, dtype=np.float32)[:, None]
+    completed[50:70, 70:90] = TABLE_M - heights
+    out = touch_corrected(completed, raw, K, _looking_down(), [_pixel_point(80, 69, TABLE_M - 0.10)],
+                          TouchConfig(window_px=0))  # the touch's own pixel (by default, the median of 13×13)
+    np.testing.assert_allclose(TABLE_M - out[50:70, 70:90], 2 * np.broadcast_to(heights, (20, 20)), atol=1e-6)
+
+
 def test_touches_that_correct_nothing_leave_the_depth_alone():
     raw, completed = _scene(behind_m=0.05)
     T = _looking_down()
