@@ -10,8 +10,10 @@ ratio of the touch's height to the height the completion gave there, each pixel 
 the object's foot stays on the table and its top rises to the touch. (A first version moved the
 whole region towards the camera by the touch's depth offset: the foot then floated above the table,
 and the validation trials closed on nothing more often, 217 times in 375 attempts against 142 in
-297; docs/trials.md.) A grasp planned on the corrected depth aims at the object where it is, instead
-of landing a finger on it again.
+297; docs/trials.md.) A grasp planned on the corrected depth was to aim at the object where it is,
+instead of landing a finger on it again. Measured, it does not: the stretch grasped 105 of 240
+validation objects in 431 attempts and raised the trials' glass RMSE from 0.055 to 0.090 m, as
+one touch does not say how tall the rest of the object is. So ``PipelineConfig.touch_max_m`` is off.
 
 What counts as invented: a pixel whose depth the sensor did not measure or measured more than
 ``changed_m`` away; the region is the connected set of such pixels under the touch, within
