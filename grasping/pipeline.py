@@ -108,9 +108,11 @@ class PipelineConfig:
             still gives the same frame again, and the same depth and grasp with it; a real cell
             would not repeat a grasp that just failed. None: off (Table V's planner).
         touch_max_m: correct the depth by where a finger was stopped (``grasping.touch``): after a
-            guarded approach that one finger stopped short on an object, that object's invented
-            depth is moved onto the touch, by at most this many metres, for the rest of the
-            experiment. Needs ``--guarded-approach`` (the touches come from it). None: off.
+            guarded approach that one finger stopped short on an object, the heights of that
+            object's invented depth are stretched up to the touch in every later frame of the
+            experiment, no pixel by more than this many metres of depth. Needs
+            ``--guarded-approach`` (the touches come from it). None: off (measured, it does not
+            pay: docs/trials.md#planner-options).
         max_candidates: at most this many ranked grasps are tested for reachability.
         min_score: grasps scoring below this are ignored.
     """

@@ -19,7 +19,8 @@ What counts as invented: a pixel whose depth the sensor did not measure or measu
 ``changed_m`` away; the region is the connected set of such pixels under the touch, within
 ``radius_m`` (world, horizontally) of it, as no object of the catalogue is wider. A touch that
 lands where nothing was invented (an opaque object, the sensor's own depth), lies behind the
-completed surface, or says it is off by more than ``max_shift_m`` along the ray, changes nothing.
+completed surface, or says it is off by more than ``max_shift_m`` in depth (along the optical axis),
+changes nothing; no pixel moves more than ``max_shift_m`` towards the camera.
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ class TouchConfig:
     """How a touch corrects the depth (metres, pixels).
 
     Attributes:
-        max_shift_m: the largest correction trusted (a larger one means the touch was on
-            something else, or the object moved).
+        max_shift_m: the largest correction trusted, in depth: at the touch (a larger one means
+            the touch was on something else, or the object moved) and at every pixel of the region.
         min_shift_m: smaller offsets are left alone (the depth is right to within the pads' travel).
         changed_m: a completed depth this far from the sensor's counts as invented.
         radius_m: the region keeps pixels whose completed point lies within this horizontal
@@ -58,9 +59,9 @@ class TouchConfig:
         if not 0 <= self.min_shift_m < self.max_shift_m:
             raise ValueError(f"TouchConfig needs 0 <= min_shift_m < max_shift_m, got {self.min_shift_m}, "
                              f"{self.max_shift_m}")
-        if not (self.changed_m > 0 and self.radius_m > 0 and self.window_px >= 0):
-            raise ValueError(f"TouchConfig needs changed_m > 0, radius_m > 0 and window_px >= 0, got "
-                             f"{self.changed_m}, {self.radius_m}, {self.window_px}")
+        if not (self.changed_m > 0 and self.radius_m > 0 and self.window_px >= 0 and self.min_height_m > 0):
+            raise ValueError(f"TouchConfig needs changed_m > 0, radius_m > 0, window_px >= 0 and min_height_m > 0, "
+                             f"got {self.changed_m}, {self.radius_m}, {self.window_px}, {self.min_height_m}")
 
 
 def touch_corrected(depth_m: np.ndarray, raw_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
@@ -95,8 +96,11 @@ def touch_corrected(depth_m: np.ndarray, raw_m: np.ndarray, K: np.ndarray, T_wor
     for p_world in touches:
         region, scale = _touched_region(out, raw, K, T, rise, p_world, config)
         if region is not None:
-            # along the ray to the height scale · z: depth' = scale · depth + (scale − 1) · z_cam / rise
-            out[region] = scale * out[region] + (scale - 1.0) * T[2, 3] / rise[region]
+            # along the ray to the height scale · z (T[2, 3]: the camera's height above the table):
+            # depth' = scale · depth + (scale − 1) · T[2, 3] / rise, moved at most max_shift_m towards the camera
+            d = out[region]
+            stretched = scale * d + (scale - 1.0) * T[2, 3] / rise[region]
+            out[region] = np.clip(stretched, np.maximum(d - config.max_shift_m, 1e-3), d)
     return out
 
 

@@ -39,7 +39,6 @@ def test_select_grasp_skips_grasps_whose_opened_fingers_hit_the_cloud():
     np.testing.assert_allclose(select_grasp(grasps, T_world_cam, tight, cloud_cam=wall).pose[:3, 3], centres[0])
 
 
-
 def test_select_grasp_checks_clearance_past_the_first_chunk_and_caps_the_reachability_tests():
     """80 ranked grasps in a row along x, the 40 best with a wall beside them: the clearance is
     checked a chunk at a time (grasping.pipeline.CLEARANCE_CHUNK), so the choice is the best clear
@@ -56,7 +55,7 @@ def test_select_grasp_checks_clearance_past_the_first_chunk_and_caps_the_reachab
     config = PipelineConfig(depth="gt", min_tip_z_m=-10.0, max_approach_z=1.0, max_candidates=5)
     np.testing.assert_allclose(select_grasp(grasps, np.eye(4), config, cloud_cam=wall).pose[:3, 3], centres[blocked])
     asked = []
-    never = lambda g: asked.append(g.pose[0, 3]) and False  # noqa: E731
+    never = lambda g: asked.append(g.pose[0, 3]) and False
     assert select_grasp(grasps, np.eye(4), config, reachable=never, cloud_cam=wall) is None
     np.testing.assert_allclose(asked, centres[blocked:blocked + 5, 0])
 

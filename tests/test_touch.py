@@ -44,7 +44,6 @@ def test_a_touch_on_the_glass_moves_its_invented_depth_onto_the_touch_and_nothin
     assert out.dtype == np.float32 and out is not completed
 
 
-
 def test_the_heights_under_the_touch_are_stretched_so_the_foot_stays_on_the_table():
     """A completed glass whose heights run from 2 to 5 cm across its rows (a wall flattened, as
     the network's regression to the mean makes it), touched at its top at 10 cm: every height is
@@ -55,6 +54,21 @@ def test_the_heights_under_the_touch_are_stretched_so_the_foot_stays_on_the_tabl
     out = touch_corrected(completed, raw, K, _looking_down(), [_pixel_point(80, 69, TABLE_M - 0.10)],
                           TouchConfig(window_px=0))  # the touch's own pixel (by default, the median of 13×13)
     np.testing.assert_allclose(TABLE_M - out[50:70, 70:90], 2 * np.broadcast_to(heights, (20, 20)), atol=1e-6)
+
+
+
+def test_no_pixel_moves_more_than_max_shift_m_nor_behind_the_camera():
+    """A region whose heights run from 2 cm (at the touch) to 25 cm, touched at 6 cm: the stretch
+    factor 3 would move the 25 cm pixel 0.50 m, past the camera; every pixel moves at most 0.2 m."""
+    raw, completed = _scene()
+    heights = np.linspace(0.25, 0.02, 20, dtype=np.float32)[:, None]
+    completed[50:70, 70:90] = TABLE_M - heights
+    out = touch_corrected(completed, raw, K, _looking_down(), [_pixel_point(80, 69, TABLE_M - 0.06)],
+                          TouchConfig(window_px=0))
+    moved = completed[50:70, 70:90] - out[50:70, 70:90]
+    assert moved.max() <= 0.2 + 1e-6 and moved.min() >= 0 and out.min() > 0
+    np.testing.assert_allclose(TABLE_M - out[69, 70:90], 0.06, atol=1e-6)  # the touch's row reaches the touch
+    np.testing.assert_allclose(moved[0], 0.2, atol=1e-6)  # the tallest row is capped
 
 
 def test_touches_that_correct_nothing_leave_the_depth_alone():
@@ -90,6 +104,8 @@ def test_bad_input_raises():
         touch_corrected(completed, raw, K, _looking_down(), [[np.nan, 0.0, 0.0]])
     with pytest.raises(ValueError, match="min_shift_m"):
         TouchConfig(max_shift_m=0.0)
+    with pytest.raises(ValueError, match="min_height_m"):
+        TouchConfig(min_height_m=0.0)
 
 
 def test_the_pipeline_keeps_touches_for_one_experiment_and_corrects_its_depth_with_them():

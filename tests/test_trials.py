@@ -432,6 +432,27 @@ def test_a_policy_with_report_hears_every_outcome():
     assert heard == [(True, False), (True, True), (True, True)]
 
 
+def test_a_touch_reaches_the_policy_only_with_an_outcome_that_has_one():
+    heard = []
+
+    class TouchTable(ScriptedTable):
+        def attempt(self, grasp, frame):
+            result = super().attempt(grasp, frame)
+            if result.outcome.kind == "empty":  # a guarded approach stopped on one finger
+                result.outcome.details["touch_world"] = (0.1, 0.2, 0.05)
+            return result
+
+    class Listening:
+        def __call__(self, frame):
+            return ROW
+
+        def report(self, grasp, success, touch_world=None):
+            heard.append((success, touch_world))
+
+    run_experiment(TouchTable([1], [("empty", 1), ("success", 1)]), Listening())
+    assert heard == [(False, (0.1, 0.2, 0.05)), (True, None)]
+
+
 def test_the_pipeline_remembers_failed_grasps_until_the_next_experiment():
     from grasping.pipeline import GraspPipeline, PipelineConfig
 
