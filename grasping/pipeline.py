@@ -372,13 +372,11 @@ def _clear_in_rank_order(grasps: GraspGroup, idx: np.ndarray, T_world_cam: np.nd
     """The indices ``idx`` (rank order) of the grasps that pass :func:`body_clear` and
     :func:`fingers_clear` (all of ``idx`` without a cloud or ``config.body_clearance``), checked
     :data:`CLEARANCE_CHUNK` at a time as the caller asks for more."""
-    if cloud_cam is None or not config.body_clearance:
+    if cloud_cam is None or not config.body_clearance or not len(idx):
         yield from idx
         return
-    voxels = None
+    voxels = voxel_downsample(np.asarray(cloud_cam), CLEARANCE_VOXEL_M)  # once for both checks and every chunk
     for s in range(0, len(idx), CLEARANCE_CHUNK):
-        if voxels is None:
-            voxels = voxel_downsample(np.asarray(cloud_cam), CLEARANCE_VOXEL_M)  # once for both checks
         chunk = idx[s:s + CLEARANCE_CHUNK]
         chunk = chunk[body_clear(grasps[chunk], T_world_cam, voxels)]
         if len(chunk):

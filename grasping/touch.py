@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from transcg.geometry import backproject, check_shape
+from transcg.geometry import backproject, check_shape, invert_pose, project, transform_points
 
 
 @dataclass(frozen=True)
@@ -89,12 +89,10 @@ def touch_corrected(depth_m: np.ndarray, raw_m: np.ndarray, K: np.ndarray, T_wor
         return out
     T = np.asarray(T_world_cam, dtype=np.float64)
     K = np.asarray(K, dtype=np.float64)
-    # world height per unit of depth along each pixel's ray: z_world = T[2, 3] + depth · rise
-    v, u = np.mgrid[:depth.shape[0], :depth.shape[1]]
-    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(u.shape)], axis=-1)
-    rise = rays @ T[2, :3]
+    rays = backproject(np.ones_like(depth), K)  # (H, W, 3): each pixel's point at depth 1
+    rise = rays @ T[2, :3]  # world height per unit of depth along each ray: z_world = T[2, 3] + depth · rise
     for p_world in touches:
-        region, scale = _touched_region(out, raw, K, T, rise, p_world, config)
+        region, scale = _touched_region(out, raw, K, T, rays, rise, p_world, config)
         if region is not None:
             # along the ray to the height scale · z (T[2, 3]: the camera's height above the table):
             # depth' = scale · depth + (scale − 1) · T[2, 3] / rise, moved at most max_shift_m towards the camera
@@ -104,13 +102,13 @@ def touch_corrected(depth_m: np.ndarray, raw_m: np.ndarray, K: np.ndarray, T_wor
     return out
 
 
-def _touched_region(depth, raw, K, T_world_cam, rise, p_world, config: TouchConfig):
+def _touched_region(depth, raw, K, T_world_cam, rays, rise, p_world, config: TouchConfig):
     """(mask, height scale) of the invented region under one touch, or (None, 1) when it corrects nothing."""
     h, w = depth.shape
-    p_cam = np.linalg.inv(T_world_cam)[:3] @ np.append(p_world, 1.0)
-    if p_cam[2] <= 0:
+    p_cam = transform_points(invert_pose(T_world_cam), np.reshape(p_world, (1, 3)))
+    if p_cam[0, 2] <= 0:
         return None, 1.0
-    u, v = (K @ (p_cam / p_cam[2]))[:2]
+    (u, v), p_cam = project(p_cam, K)[0], p_cam[0]
     cu, cv, r = int(round(u)), int(round(v)), config.window_px
     if not (0 <= cu < w and 0 <= cv < h):
         return None, 1.0
@@ -128,7 +126,6 @@ def _touched_region(depth, raw, K, T_world_cam, rise, p_world, config: TouchConf
     if not (config.min_shift_m <= shift <= config.max_shift_m and z_under > config.min_height_m):
         return None, 1.0
     region = (labels == label) & (rise < 0)  # rays that descend towards the table
-    points = backproject(np.where(region, depth, 0.0), K)  # (H, W, 3) camera frame
-    xy = points[region] @ T_world_cam[:3, :3].T[:, :2] + T_world_cam[:2, 3]
+    xy = transform_points(T_world_cam, depth[region, None] * rays[region])[:, :2]
     region[region] = np.linalg.norm(xy - np.asarray(p_world)[:2], axis=1) <= config.radius_m
     return region, float(p_world[2]) / z_under

@@ -323,10 +323,7 @@ def run_experiment(table: GraspTable, policy: Callable[[Frame], Grasp | None], i
         state.record(result)
         if hasattr(policy, "report"):
             touch = result.outcome.details.get("touch_world")  # only guarded approaches give one
-            if touch is None:
-                policy.report(grasp, bool(result.outcome.success))
-            else:
-                policy.report(grasp, bool(result.outcome.success), touch_world=touch)
+            policy.report(grasp, bool(result.outcome.success), **({} if touch is None else {"touch_world": touch}))
         rec = _record(index, state.attempts, result, grasp, time.perf_counter() - start,
                       getattr(policy, "last", None) or {})
         records.append(rec)
