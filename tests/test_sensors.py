@@ -10,6 +10,7 @@ from sim.sensors import (ActiveStereoSensor, FailureCode, StereoConfig, TimeOfFl
                          failure_labels, labels_from_references, make_dot_pattern, trace_references)
 from sim.sensors import demo_scenes as ds
 from sim.sensors.reproject import reproject_depth
+from sim.sensors.tof import strongest_per_beam
 from sim.sensors.tracing import fresnel_dielectric
 from transcg.geometry import D435, L515, intrinsic_matrix, make_pose
 
@@ -93,6 +94,17 @@ def test_fresnel_known_values():
     assert fresnel_dielectric(np.array([0.1]), np.array([1 / 1.5]))[0] == 1.0  # total internal reflection
     grazing = fresnel_dielectric(np.array([0.01]), np.array([1.5]))[0]
     assert grazing > 0.9
+
+
+def test_strongest_return_per_beam():
+    # beam 0: three returns, the strongest (0.7) wins; beam 1: a tie, the first return's range;
+    # beam 2: no return; beam 3: one return of strength 0.
+    beam = np.array([0, 1, 0, 3, 1, 0])
+    strength = np.array([0.2, 0.5, 0.7, 0.0, 0.5, 0.1])
+    rng_m = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    s, r = strongest_per_beam(beam, strength, rng_m, 4)
+    np.testing.assert_array_equal(s, [0.7, 0.5, 0.0, 0.0])
+    np.testing.assert_array_equal(r, [3.0, 2.0, 0.0, 4.0])
 
 
 def test_reproject_plane_round_trip():
