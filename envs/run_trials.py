@@ -22,7 +22,7 @@ from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from envs.attempt_strips import save_attempt_strip
 from envs.rerun_log import Recording
 from envs.rerun_trials import TrialRecorder
-from grasping.depth_sources import check_depth_spec, spec_uses_ground_truth, spec_uses_rgb
+from grasping.depth_sources import check_depth_spec, spec_rgb_grid, spec_uses_ground_truth, spec_uses_rgb
 from grasping.pipeline import DETECTORS, GraspPipeline, PipelineConfig, check_planner_options
 from grasping.execute import ExecuteConfig
 from grasping.grasp_group import Grasp
@@ -87,6 +87,10 @@ class TrialsOptions:
     #: sim: render every capture, even of a scene the last attempt left still (default: keep the renders,
     #: draw new sensor noise; ``SimBackendConfig.reuse_still_m``)
     render_every_capture: bool = False
+    #: sim: path-trace the RGB only at the pixels the DFNet sources read (their nearest resize to
+    #: the working size: a third of the RGB's time at 640×360; ``SimBackendConfig.rgb_grid``); the
+    #: strips and recordings then show it blocky. Needs every RGB-reading source to be a DFNet one.
+    network_rgb: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -112,6 +116,8 @@ class TrialsOptions:
                               or any(spec_uses_rgb(d) for d in self.depths)):
             raise ValueError(f"skip_rgb needs the sim backend, no strips and depth sources that never look at the "
                              f"RGB (raw, inpaint, gt, degraded), got {self.depths}")
+        if self.network_rgb:
+            self.rgb_grid()  # raises unless every source that reads the RGB reads it on one grid
         oracles = [d for d in self.depths if spec_uses_ground_truth(d)]
         if self.backend == "real" and oracles:
             raise ValueError(f"--depth {oracles[0]} needs simulated ground truth; not available with --backend real")
@@ -125,6 +131,20 @@ class TrialsOptions:
             value = getattr(self, name)
             if value is not None and len(value) != n:
                 raise ValueError(f"--{name.replace('_', '-')} needs {n} numbers, got {len(value)}")
+
+    def rgb_grid(self) -> tuple[int, int] | None:
+        """The sim camera's ``rgb_grid``: with ``network_rgb``, the one grid every RGB-reading
+        depth source reads (``grasping.depth_sources.spec_rgb_grid``), else ``None``."""
+        if not self.network_rgb:
+            return None
+        if self.backend != "sim":
+            raise ValueError("--network-rgb applies to the sim backend (a real camera gives every pixel)")
+        readers = [d for d in self.depths if spec_uses_rgb(d)]
+        grids = {spec_rgb_grid(d) for d in readers}
+        if None in grids or len(grids) > 1:
+            raise ValueError(f"--network-rgb needs every depth source that reads the RGB to read it through "
+                             f"one nearest resize (dfnet, dfnet_paper), got {readers}")
+        return grids.pop() if grids else None
 
     def pipeline_config(self, depth: str) -> PipelineConfig:
         """The grasp pipeline's settings for the depth source ``depth``."""
@@ -155,7 +175,7 @@ def make_trials_backend(opts: TrialsOptions):
     return backend_from_options(opts.backend, engine=opts.engine, camera=opts.camera, quality=opts.quality,
                                 image_size=tuple(opts.image_size), scene_type="cluttered", split=opts.split,
                                 num_objects=opts.num_objects, objects_dir=opts.objects_dir, mesh_scale=opts.mesh_scale,
-                                drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb,
+                                drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb, rgb_grid=opts.rgb_grid(),
                                 guarded_retry_m=opts.guarded_retry_m, guarded_approach_n=opts.guarded_approach_n,
                                 guarded_recenter_m=opts.guarded_recenter_m,
                                 preshape_margin_m=opts.planner.get("preshape_margin_m"),

@@ -121,6 +121,15 @@ def spec_uses_rgb(spec: str) -> bool:
     return spec not in ("raw", "inpaint", "gt") and not is_degraded_spec(spec)
 
 
+def spec_rgb_grid(spec: str) -> tuple[int, int] | None:
+    """The (width, height) grid at which the source ``spec`` reads the RGB, through a
+    nearest-neighbour resize (the DFNet sources: ``transcg.infer.WORKING_SIZE``); ``None`` for a
+    source that may read every pixel (a user's plug-in) or reads none."""
+    from transcg.infer import WORKING_SIZE
+
+    return tuple(WORKING_SIZE) if spec in ("dfnet", "dfnet_paper") else None
+
+
 def split_depth_list(text: str) -> tuple[str, ...]:
     """``"raw,degraded:bias=0.02,noise=0.01,gt"`` -> ``("raw", "degraded:bias=0.02,noise=0.01", "gt")``:
     a comma-separated item of the form ``key=value`` continues the spec before it."""

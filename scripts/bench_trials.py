@@ -3,7 +3,7 @@
 
     python scripts/bench_trials.py [--experiments 1] [--num-objects 3] [--depth inpaint]
                                    [--camera d435] [--quality preview] [--engine mujoco] [--seed 0]
-                                   [--render-every-capture]
+                                   [--render-every-capture] [--network-rgb]
 
 Runs the trials' protocol (``grasping.trials.run_experiment`` on the sim backend, as
 ``scripts/grasp_trials.py`` does) with a clock around each stage: the scene build of an
@@ -12,7 +12,8 @@ planning (depth source, cloud, detector, selection) and the motion and physics o
 Wall-clock and process CPU seconds (all threads of this process: on a shared machine the CPU
 time is the steadier figure) per attempt; prints a table, then one JSON line. A capture of a
 scene the last attempt did not move keeps the previous renders (``SimBackendConfig.reuse_still_m``);
-``--render-every-capture`` renders each one, for the ratio.
+``--render-every-capture`` renders each one, for the ratio. ``--network-rgb`` path-traces only the
+RGB pixels DFNet reads (``TrialsOptions.network_rgb``).
 """
 
 from __future__ import annotations
@@ -97,7 +98,8 @@ def run(args) -> dict:
 
     opts = TrialsOptions(experiments=args.experiments, num_objects=args.num_objects, seed=args.seed,
                          depths=(args.depth,), camera=args.camera, quality=args.quality, engine=args.engine,
-                         image_size=tuple(args.image_size), render_every_capture=args.render_every_capture)
+                         image_size=tuple(args.image_size), render_every_capture=args.render_every_capture,
+                         network_rgb=args.network_rgb)
     clock = StageClock()
     pipeline = GraspPipeline(PipelineConfig(depth=args.depth, detector=opts.detector))
     attempts, start = 0, time.perf_counter()
@@ -119,7 +121,7 @@ def run(args) -> dict:
             "config": {"camera": args.camera, "quality": args.quality, "engine": args.engine, "depth": args.depth,
                        "image_size": list(args.image_size), "num_objects": args.num_objects,
                        "experiments": args.experiments, "seed": args.seed,
-                       "render_every_capture": args.render_every_capture}}
+                       "render_every_capture": args.render_every_capture, "network_rgb": args.network_rgb}}
 
 
 @cli_errors
@@ -138,6 +140,8 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--render-every-capture", action="store_true",
                    help="render every capture, even of a scene the last attempt did not move (the old capture)")
+    p.add_argument("--network-rgb", action="store_true",
+                   help="path-trace only the RGB pixels DFNet reads (its nearest resize to 320x240)")
     result = run(p.parse_args(argv))
     print(f"{result['attempts']} attempts, {result['captures']} captures ({result['captures_reused']} of a still "
           f"scene), {result['wall_s']} s wall, load {result['load_avg_1min']} ({result['cpu']})")

@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render-every-capture", action="store_true",
                    help="sim: render every capture anew, even after an attempt that moved nothing (default: such a "
                    "capture keeps the last renders and draws new sensor noise; docs/sensors.md)")
+    p.add_argument("--network-rgb", action="store_true",
+                   help="sim: path-trace the RGB only at the pixels DFNet reads (its nearest resize to 320x240: a "
+                   "third of the RGB's time at 640x360; strips show it blocky); for dfnet and dfnet_paper rows "
+                   "(docs/trials.md#where-an-attempts-time-goes); default: every pixel")
     p.add_argument("--device", help="torch device of DFNet, the learned detector and plug-ins: cpu, cuda, cuda:1 "
                    "(default: CUDA when available, else CPU)")
     p.add_argument("--on-plugin-error", default="continue", choices=("continue", "stop"),
@@ -147,7 +151,7 @@ def options_from_args(args):
         tracker_pose=args.tracker_pose, planner=parse_planner_options(args.planner),
         guarded_retry_m=args.guarded_retry, guarded_approach_n=args.guarded_approach,
         guarded_recenter_m=args.guarded_recenter,
-        render_every_capture=args.render_every_capture)
+        render_every_capture=args.render_every_capture, network_rgb=args.network_rgb)
 
 
 @cli_errors
@@ -228,7 +232,7 @@ def paper_main(args) -> dict:
                          on_plugin_error=args.on_plugin_error, planner=parse_planner_options(args.planner),
                          guarded_retry_m=args.guarded_retry, guarded_approach_n=args.guarded_approach,
                          guarded_recenter_m=args.guarded_recenter,
-                         render_every_capture=args.render_every_capture)
+                         render_every_capture=args.render_every_capture, network_rgb=args.network_rgb)
     start = time.perf_counter()
     rows = run_paper(opts, depths=PAPER_DEPTHS + plugins, progress=not args.no_progress, workers=args.workers)
     wall = round(time.perf_counter() - start, 1)

@@ -34,6 +34,7 @@ import numpy as np
 
 from grasping.device_protocols import Frame
 from sim.render import GroundTruth, RenderConfig, Renderer
+from sim.render.pixel_grid import check_grid
 from sim.sensors import ActiveStereoSensor, References, StereoConfig, TimeOfFlightSensor, ToFConfig
 from transcg.geometry import camera_by_name
 
@@ -74,6 +75,11 @@ class CaptureConfig:
             ``envs.backends.sim.SimBackendConfig`` (the trials, the env, the sweep) sets 1e-4
             (0.1 mm: a failed grasp often touches nothing); ``None`` (the generator's) renders
             every capture.
+        rgb_grid: ``None`` (the generator's) path-traces every colour pixel; (width, height)
+            path-traces only the pixels a nearest-neighbour resize to that size reads, a completion
+            network's working size (``transcg.infer.WORKING_SIZE``), and copies them into the rest
+            (``sim.render.Renderer.render_rgb``'s ``grid``): for a camera whose colour image only
+            feeds such a network, a third of the RGB's time at 640×360.
     """
 
     sensor: str = "d435"
@@ -84,6 +90,7 @@ class CaptureConfig:
     references: bool = False
     intrinsics: str | None = None
     reuse_still_m: float | None = None
+    rgb_grid: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         if self.reuse_still_m is not None and not (np.isfinite(self.reuse_still_m) and self.reuse_still_m >= 0):
@@ -98,6 +105,8 @@ class CaptureConfig:
             size = getattr(self, name)
             if len(size) != 2 or any(int(s) != s or s < 16 for s in size):
                 raise ValueError(f"CaptureConfig.{name} must be (width, height) integers >= 16, got {size}")
+        if self.rgb_grid is not None:
+            check_grid(self.size, self.rgb_grid)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -216,7 +225,8 @@ class SceneCapture:
         still = self._still if self._unmoved(scene, T) else None
         r = still or _Renders(scene, T.copy())
         if rgb and r.rgb is None:
-            r.rgb = timed("rgb", self.renderer.render_rgb, scene, T, self.K, size, seed=int(seed) % (1 << 31))
+            r.rgb = timed("rgb", self.renderer.render_rgb, scene, T, self.K, size, seed=int(seed) % (1 << 31),
+                          grid=self.config.rgb_grid)
         if (ground_truth or self.sensor is None) and r.ground_truth is None:
             r.ground_truth = timed("ground_truth", self.renderer.render_ground_truth, scene, T, self.K, size)
         if self.sensor is None:

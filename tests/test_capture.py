@@ -130,7 +130,7 @@ def test_ir_points_reach_drjit_aligned_and_unchanged():
     """The D435 transport hands Dr.Jit 64-byte-aligned columns (one compiled kernel whatever the
     address numpy chose) with the same values."""
     from sim.mitsuba_setup import ensure_variant
-    from sim.sensors.jit import aligned, dr_index, to_dr_points
+    from sim.jit import aligned, dr_index, to_dr_points
 
     mi = ensure_variant()
     rng = np.random.default_rng(0)
@@ -241,3 +241,9 @@ def test_reuse_needs_a_distance_and_a_reread_needs_a_signal():
     with pytest.raises(ValueError, match="previous capture is 64×36"):
         TimeOfFlightSensor(ToFConfig()).reread(SensorOutput(np.zeros((36, 64), np.float32), signal=(flat, flat)),
                                                np.eye(3), (36, 64), 0)
+
+
+def test_capture_rgb_grid_is_checked_against_the_image():
+    assert CaptureConfig(rgb_grid=(320, 240)).rgb_grid == (320, 240)
+    with pytest.raises(ValueError, match="grid"):
+        CaptureConfig(image_size=(160, 90), rgb_grid=(320, 240))

@@ -192,6 +192,26 @@ def test_render_every_capture_turns_the_reuse_off_in_sim_only(monkeypatch):
         TrialsOptions(depths=("raw",), backend="real", real_config="cell.json", render_every_capture=True)
 
 
+def test_network_rgb_renders_the_dfnet_grid_and_only_for_sources_that_read_it(monkeypatch):
+    import envs.run_trials as run_trials_module
+    from envs.paper_table import _row_options
+    from envs.run_trials import TrialsOptions, make_trials_backend
+
+    built = []
+    monkeypatch.setattr(run_trials_module, "backend_from_options", lambda name, **kw: built.append(kw) or (None,))
+    make_trials_backend(TrialsOptions(depths=("raw", "dfnet"), network_rgb=True))
+    make_trials_backend(TrialsOptions(depths=("dfnet",)))
+    assert built[0]["rgb_grid"] == (320, 240) and built[1]["rgb_grid"] is None
+    with pytest.raises(ValueError, match="network-rgb"):
+        TrialsOptions(depths=("dfnet", "my_module:make_net"), network_rgb=True)
+    with pytest.raises(ValueError, match="network-rgb"):
+        TrialsOptions(depths=("dfnet",), backend="real", real_config="cell.json", network_rgb=True)
+    # Table V: a plug-in's row renders every pixel, the DFNet rows the grid
+    opts = paper_options(network_rgb=True)
+    assert not _row_options(opts, "mujoco", "my_module:make_net").network_rgb
+    assert _row_options(opts, "mujoco", "dfnet_paper").rgb_grid() == (320, 240)
+
+
 def test_the_planners_preshape_margin_is_also_the_opening_the_gripper_executes(monkeypatch):
     """``--planner preshape_margin_m=M`` checks the fingers at the grasp width + M; the gripper must
     then open to that width, not to the default 2 cm margin, on both backends."""

@@ -436,3 +436,79 @@ def test_denoise_config_and_bad_input():
         denoise(img[..., 0], img, img)
     with pytest.raises(ValueError, match="quality"):
         denoise(img, img, img, quality="best")
+
+
+@pytest.mark.parametrize("n_in, n_out", [(640, 320), (360, 240), (1280, 320), (720, 240), (100, 37), (50, 50)])
+def test_grid_pixels_are_the_ones_a_nearest_resize_reads(n_in, n_out):
+    """The grid's indices equal what torch's and OpenCV's nearest resizes read (the DFNet inference
+    uses both), found by resizing an image of its own indices."""
+    import cv2
+    import torch
+    import torch.nn.functional as F
+
+    from sim.render.pixel_grid import nearest_source_indices
+
+    idx = nearest_source_indices(n_in, n_out)
+    ramp = torch.arange(n_in, dtype=torch.float32)[None, None, None, :]
+    np.testing.assert_array_equal(idx, F.interpolate(ramp, size=(1, n_out), mode="nearest").numpy().ravel())
+    row = np.arange(n_in, dtype=np.float32)[None, :]
+    np.testing.assert_array_equal(idx, cv2.resize(row, (n_out, 1), interpolation=cv2.INTER_NEAREST).ravel())
+
+
+def test_expanded_grid_resizes_back_to_the_grid():
+    from sim.render.pixel_grid import expand_grid, grid_pixels
+
+    size, grid = (64, 36), (32, 24)
+    cols, rows = grid_pixels(size, grid)
+    values = np.random.default_rng(0).integers(0, 255, (24, 32, 3), dtype=np.uint8)
+    full = expand_grid(values, cols, rows, size)
+    assert full.shape == (36, 64, 3)
+    np.testing.assert_array_equal(full[rows][:, cols], values)
+    np.testing.assert_array_equal(full[:, 1], full[:, 0])  # an unrendered pixel copies the one before it
+    with pytest.raises(ValueError, match="grid"):
+        grid_pixels(size, (65, 24))
+
+
+def test_grid_render_gives_the_full_render_at_the_pixels_it_renders():
+    """At the same samples per pixel the grid render's pixels estimate what the full render's do
+    (both against a 256-spp reference: the same error within 20 %); deterministic by seed."""
+    objs = [_Obj(1, _sphere(0.03, 3), GLASS), _Obj(2, _sphere(0.02, 3), WHITE)]
+    scene = _scene([_placed(1, [0, 0, 0]), _placed(2, [0.06, 0.02, 0])])
+    size, grid = (96, 54), (48, 36)
+    K, T = D435.scaled_K(*size), fixed_view(20.0, 50.0, 0.4)
+    cfg = RenderConfig(spp=16, exposure=1.0, denoise=False, firefly_ratio=None)
+    r = Renderer(cfg, objects=objs)
+    from sim.render.pixel_grid import grid_pixels
+
+    cols, rows = grid_pixels(size, grid)
+    ref = Renderer(replace(cfg, spp=256), objects=objs).render_linear(scene, T, K, size, seed=3)[rows][:, cols]
+    full = r.render_linear(scene, T, K, size, seed=1)[rows][:, cols]
+    on_grid = r.render_linear(scene, T, K, size, seed=1, grid=grid)
+    assert on_grid.shape == (36, 48, 3)
+    err_full, err_grid = (float(np.sqrt(np.mean((x - ref) ** 2))) for x in (full, on_grid))
+    assert err_grid < 1.2 * err_full + 1e-3, (err_grid, err_full)
+    assert abs(float(on_grid.mean()) - float(ref.mean())) < 0.05 * float(ref.mean())
+    a = Renderer(RenderConfig(quality="preview"), objects=objs).render_rgb(scene, T, K, size, seed=4, grid=grid)
+    b = Renderer(RenderConfig(quality="preview"), objects=objs).render_rgb(scene, T, K, size, seed=4, grid=grid)
+    assert a.shape == (54, 96, 3) and a.dtype == np.uint8
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="transparent-shadow"):
+        Renderer(replace(cfg, integrator="path"), objects=objs).render_linear(scene, T, K, size, grid=grid)
+
+
+def test_renderer_keeps_one_state_and_frees_the_last_before_the_next():
+    """A new state's Mitsuba scenes are loaded after the old state's (and the sensors' kernels
+    recorded on them) are released, so that Dr.Jit numbers its shapes as the old ones were."""
+    from sim import jit
+
+    objs = [_Obj(1, _sphere(0.03, 3), GLASS)]
+    r = Renderer(RenderConfig(quality="preview"), objects=objs)
+    a, b = _scene([_placed(1, [0, 0, 0])]), _scene([_placed(1, [0.01, 0, 0])])
+    lit_a, unlit_a = r.mitsuba_scene(a), r.mitsuba_scene(a, include_lights=False)
+    assert r.mitsuba_scene(a) is lit_a and r.mitsuba_scene(a, include_lights=False) is unlit_a
+    mi = ensure_variant()
+    jit.kernels(mi, unlit_a)
+    assert any(kept is unlit_a for kept, _ in jit._KERNELS.values())
+    lit_b = r.mitsuba_scene(b)
+    assert lit_b is not lit_a and list(r._cached.values()) == [lit_b]
+    assert not any(kept is unlit_a for kept, _ in jit._KERNELS.values())

@@ -1,4 +1,4 @@
-"""The sensors' Dr.Jit side (sim.sensors.jit): no recompilation per capture, frozen kernels that
+"""The sensors' Dr.Jit side (sim.jit): no recompilation per capture, frozen kernels that
 give the plain kernels' bits and never replay one scene's recording on another."""
 
 from __future__ import annotations
@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from sim.mitsuba_setup import ensure_variant
-from sim.sensors import ActiveStereoSensor, StereoConfig, jit, tracing
+from sim import jit
+from sim.sensors import ActiveStereoSensor, StereoConfig, tracing
 from sim.sensors import demo_scenes as ds
 from transcg.geometry import D435
 

@@ -62,6 +62,10 @@ class SimBackendConfig:
         render_rgb: render the camera's RGB; ``False`` captures a black image instead, for depth
             sources that never look at it (the ground truth, the degraded oracles, raw, inpaint):
             the scene, the physics and the depth are the same, the capture several times cheaper.
+        rgb_grid: ``None`` path-traces every RGB pixel; (width, height) only those a nearest
+            resize to that size reads (``sim.capture.CaptureConfig.rgb_grid``): for depth sources
+            that read the RGB only through such a resize, the DFNet rows at
+            ``transcg.infer.WORKING_SIZE``.
         reuse_still_m: a capture after an attempt that moved no object point more than this
             (metres) keeps the previous capture's renders and draws only new sensor noise
             (``sim.capture.CaptureConfig.reuse_still_m``: a failed grasp often touches nothing);
@@ -87,6 +91,7 @@ class SimBackendConfig:
     execute: ExecuteConfig = field(default_factory=lambda: ExecuteConfig(min_width_m=0.0))
     drop_xyz: tuple | None = (-0.15, 0.40, 0.30)
     render_rgb: bool = True
+    rgb_grid: tuple | None = None
     reuse_still_m: float | None = 1e-4
     settle_s: float = 0.3
     lost_below_m: float = -0.03
@@ -115,7 +120,8 @@ class SimBackendConfig:
         and ``quality`` (no failure-label references: nothing here writes labels)."""
         return CaptureConfig(sensor=self.camera, quality=self.quality,
                              image_size=(int(self.image_size[0]), int(self.image_size[1])),
-                             reuse_still_m=self.reuse_still_m)
+                             reuse_still_m=self.reuse_still_m,
+                             rgb_grid=None if self.rgb_grid is None else (int(self.rgb_grid[0]), int(self.rgb_grid[1])))
 
 
 def _box_distance(T_world_obj: np.ndarray, bounds: np.ndarray, p_world: np.ndarray) -> float:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import logging
-from collections import OrderedDict
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -14,6 +14,7 @@ from sim.render.camera import check_camera, sensor_dict
 from sim.render.config import INTEGRATORS, RenderConfig
 from sim.render.denoise import denoise
 from sim.render.ground_truth import GroundTruth, ground_truth
+from sim.render.pixel_grid import expand_grid, grid_pixels, jittered_rays
 from sim.render.scene_dict import scene_dict
 
 log = logging.getLogger(__name__)
@@ -66,17 +67,14 @@ class Renderer:
             mapping id -> spec, a sequence of specs (by ``.id``), or a callable id -> spec. A spec
             needs ``mesh()`` (trimesh, object frame), ``material`` and ``kind``.
 
-    The last two loaded Mitsuba scenes are cached (a capture needs a state lit for RGB and ground
+    The Mitsuba scenes of the last state are kept (a capture needs a state lit for RGB and ground
     truth and unlit for the IR sensors), so rendering many views of one scene loads each once.
     """
-
-    #: Loaded scenes kept: one state lit and unlit.
-    CACHE_SIZE = 2
 
     def __init__(self, config: RenderConfig | None = None, objects=None) -> None:
         self.config = config or RenderConfig()
         self._lookup = _make_lookup(objects)
-        self._cached: OrderedDict[str, object] = OrderedDict()  # key -> mi.Scene, most recent last
+        self._cached: dict[tuple[str, bool], object] = {}  # (state hash, lit) -> mi.Scene
         self.mi = ensure_variant()
         self._integrator = self._integrator_type(self.config.integrator)
 
@@ -97,17 +95,29 @@ class Renderer:
 
         Shape ids follow :mod:`sim.render.scene_dict` (``obj_{instance:03d}``, ``cover``, ...).
         ``include_lights=False`` leaves the visible-light emitters out (e.g. for IR sensors).
+
+        Only one state is kept (lit and unlit): a new state's scenes are loaded after the old
+        state's are freed. Why: Dr.Jit numbers the BSDFs and shapes of every live scene in one
+        registry and compiles their numbers into each kernel's layout, so a state loaded while the
+        last one lives gets other numbers and every render and sensor kernel compiles anew (0.3-2 s
+        of LLVM each, about 0.9 s an attempt in the trials); loaded into the numbers the last state
+        freed, it replays the kernels compiled for that one.
         """
-        key = hashlib.sha1((scene.to_json_str() + str(include_lights)).encode()).hexdigest()
+        state = hashlib.sha1(scene.to_json_str().encode()).hexdigest()
+        key = (state, bool(include_lights))
         if key in self._cached:
-            self._cached.move_to_end(key)
             return self._cached[key]
+        stale = [k for k in self._cached if k[0] != state]
+        if stale:
+            from sim.jit import release_scene
+
+            for k in stale:
+                release_scene(self._cached.pop(k))
+            gc.collect()  # a scene held only by reference cycles must go before the next is numbered
         # optimize=False: Mitsuba would otherwise merge meshes sharing a BSDF into one shape,
         # losing the per-object shape ids the instance map needs.
         mi_scene = self.mi.load_dict(scene_dict(scene, self._lookup, include_lights), optimize=False)
         self._cached[key] = mi_scene
-        while len(self._cached) > self.CACHE_SIZE:
-            self._cached.popitem(last=False)
         return mi_scene
 
     def target_instances(self, scene) -> set:
@@ -152,11 +162,47 @@ class Renderer:
             return linear, None, None
         return linear, img[..., 3:6], img[..., 6:9]
 
-    def render_linear(self, scene, T_world_cam, K, size, seed: int = 0) -> np.ndarray:
+    def render_features_grid(self, scene, T_world_cam, K, size, grid, seed: int = 0, features: bool = True):
+        """:meth:`render_features` at the pixels of a ``size`` image that a nearest-neighbour resize
+        to ``grid`` = (width, height) reads (:mod:`sim.render.pixel_grid`), each over its own pixel
+        footprint at the configured samples per pixel; arrays (gh, gw, 3) (the fireflies are judged
+        on the grid). Needs the transparent-shadow integrator."""
+        import drjit as dr
+
+        from sim.jit import channels, to_dr_points
+
+        if self._integrator != INTEGRATORS["transparent_shadows"]:
+            raise ValueError(f"a grid render needs the transparent-shadow integrator, this renderer uses "
+                             f"{self._integrator!r}")
+        T, K, size = check_camera(T_world_cam, K, size)
+        cfg, mi = self.config, self.mi
+        cols, rows = grid_pixels(size, grid)
+        spp = cfg.samples_per_pixel
+        o, d = jittered_rays(T, K, cols, rows, spp, cfg.near_clip_m, np.random.default_rng(int(seed)))
+        sampler = mi.load_dict({"type": "independent", "sample_count": spp})
+        # the seed as an opaque value: as a literal, every new seed would compile a new LLVM kernel
+        sampler.seed(dr.opaque(mi.UInt32, int(seed) % (1 << 32)), len(o))
+        integrator = mi.load_dict(self._integrator_dict(features))
+        L, _, aovs = integrator.sample(self.mitsuba_scene(scene), sampler,
+                                       mi.Ray3f(to_dr_points(mi, o), to_dr_points(mi, d, mi.Vector3f)))
+        samples = channels([L[0], L[1], L[2], *aovs]).T.astype(np.float32)
+        img = samples.reshape(len(rows), len(cols), spp, -1).mean(axis=2)
+        linear = np.nan_to_num(img[..., :3], nan=0.0, posinf=0.0)
+        if cfg.firefly_ratio is not None:
+            linear = remove_fireflies(linear, cfg.firefly_ratio, cfg.firefly_floor)
+        if not features:
+            return linear, None, None
+        return linear, img[..., 3:6], img[..., 6:9]
+
+    def render_linear(self, scene, T_world_cam, K, size, seed: int = 0, grid=None) -> np.ndarray:
         """Linear RGB radiance, (H, W, 3) float32, before exposure and gamma: the path-traced
-        image of :meth:`render_features`, denoised when ``config.denoised``."""
-        linear, albedo, normal = self.render_features(scene, T_world_cam, K, size, seed,
-                                                      features=self.config.denoised)
+        image of :meth:`render_features`, denoised when ``config.denoised``; with ``grid``, the
+        (gh, gw, 3) image of :meth:`render_features_grid`, denoised on that grid."""
+        features = self.config.denoised
+        if grid is None:
+            linear, albedo, normal = self.render_features(scene, T_world_cam, K, size, seed, features)
+        else:
+            linear, albedo, normal = self.render_features_grid(scene, T_world_cam, K, size, grid, seed, features)
         if self.config.denoised:
             linear = denoise(linear, albedo, normal, self.config.denoiser_quality)
         return linear
@@ -174,7 +220,7 @@ class Renderer:
         """The object spec the renderer draws ``object_id`` with (its ``objects`` lookup)."""
         return self._lookup(object_id)
 
-    def render_rgb(self, scene, T_world_cam, K, size, seed: int = 0) -> np.ndarray:
+    def render_rgb(self, scene, T_world_cam, K, size, seed: int = 0, grid=None) -> np.ndarray:
         """The colour image of a view: (H, W, 3) uint8 sRGB.
 
         Args:
@@ -182,9 +228,17 @@ class Renderer:
             T_world_cam: 4×4 camera pose, OpenCV axes (x right, y down, z forward).
             K: 3×3 pinhole intrinsics at ``size``; size: (width, height) pixels.
             seed: sampler seed (same seed -> same image).
+            grid: ``None`` renders every pixel; (width, height) renders only the pixels a
+                nearest-neighbour resize to it reads (a network's working size, about a third of
+                the time at 640×360 → 320×240) and fills every other pixel with a copy of the
+                rendered one at or before it (:func:`sim.render.pixel_grid.expand_grid`): the image
+                is for that network, blocky to the eye.
         """
-        linear = self.render_linear(scene, T_world_cam, K, size, seed)
-        return linear_to_srgb8(linear * self.exposure_gain(linear))
+        linear = self.render_linear(scene, T_world_cam, K, size, seed, grid=grid)
+        srgb = linear_to_srgb8(linear * self.exposure_gain(linear))
+        if grid is None:
+            return srgb
+        return expand_grid(srgb, *grid_pixels(size, grid), size)
 
     def render_ground_truth(self, scene, T_world_cam, K, size) -> GroundTruth:
         """Exact z-depth, target mask, instance map, camera-frame normals and object poses."""

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.sensors import tracing
-from sim.sensors.jit import to_dr_points
+from sim.jit import to_dr_points
 from sim.sensors.pattern import DotPattern
 
 _LAYER_TEXELS = 8  # texel-layer thickness along the dominant normal axis, in texels

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.mitsuba_setup import ensure_variant
-from sim.sensors.jit import channels, dr_float, gather_lanes, kernels, to_dr_points, to_numpy3
+from sim.jit import channels, dr_float, gather_lanes, kernels, to_dr_points, to_numpy3
 
 NONE, DIFFUSE, DIELECTRIC, SPECULAR = 0, 1, 2, 3
 #: Offset (metres) used to start secondary rays off a surface.

@@ -1,4 +1,5 @@
-"""The Dr.Jit side of the sensors' ray tracer: numpy ↔ Dr.Jit transfers and frozen kernels.
+"""The Dr.Jit side of the sensors' ray tracer and of the grid render: numpy ↔ Dr.Jit transfers,
+frozen kernels, and their release with the scene they were made on.
 
 Two costs dominated a D435 capture that the ray counts do not explain (docs/rendering.md#d435-capture-time):
 
@@ -126,6 +127,13 @@ def kernels(mi, scene) -> SimpleNamespace:
     while len(_KERNELS) > KEEP_SCENES:
         _KERNELS.popitem(last=False)
     return _KERNELS[key][1]
+
+
+def release_scene(scene) -> None:
+    """Drop the recordings kept for ``scene`` (an ``mi.Scene`` its owner is freeing): they hold
+    a reference to it, which would keep its shapes and BSDFs numbered in Dr.Jit's registry."""
+    for key in [k for k, (kept, _) in _KERNELS.items() if kept is scene]:
+        del _KERNELS[key]
 
 
 def _build(mi, scene) -> SimpleNamespace:
