@@ -38,6 +38,7 @@ ROWS = {
     "scripts/calibrate_int8.py": (lambda t: ["--data-root", f"{t}/no_data"], "no_data"),
     "scripts/compare_dfnet.py": (lambda t: ["--data-root", f"{t}/no_data", "--weights", f"{t}/none.safetensors"],
                                  "no_data|none.safetensors"),
+    "scripts/compare_network_rgb.py": (lambda t: ["--data-root", f"{t}/no_data"], "no_data"),
     "scripts/compare_trials.py": (lambda t: [f"{t}/no_a.json", f"{t}/no_b.json"], "no_a.json"),
     "scripts/completion_sweep.py": (lambda t: ["--workers", "0"], "--workers must be >= 1"),
     "scripts/collect.py": (lambda t: ["--backend", "real", "--out", f"{t}/c", "--real-config", f"{t}/none.json"],
