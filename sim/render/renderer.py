@@ -9,6 +9,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from sim.jit import channels, release_scene, to_dr_points
 from sim.mitsuba_setup import ensure_variant
 from sim.render.camera import check_camera, sensor_dict
 from sim.render.config import INTEGRATORS, RenderConfig
@@ -109,8 +110,6 @@ class Renderer:
             return self._cached[key]
         stale = [k for k in self._cached if k[0] != state]
         if stale:
-            from sim.jit import release_scene
-
             for k in stale:
                 release_scene(self._cached.pop(k))
             gc.collect()  # a scene held only by reference cycles must go before the next is numbered
@@ -155,12 +154,7 @@ class Renderer:
                                       spp=spp, seed=int(seed)), dtype=np.float32)
         if img.shape[-1] != (9 if features else 3):
             raise RuntimeError(f"the integrator returned {img.shape[-1]} channels, expected {9 if features else 3}")
-        linear = np.nan_to_num(img[..., :3], nan=0.0, posinf=0.0)
-        if cfg.firefly_ratio is not None:
-            linear = remove_fireflies(linear, cfg.firefly_ratio, cfg.firefly_floor)
-        if not features:
-            return linear, None, None
-        return linear, img[..., 3:6], img[..., 6:9]
+        return self._split_channels(img, features)
 
     def render_features_grid(self, scene, T_world_cam, K, size, grid, seed: int = 0, features: bool = True):
         """:meth:`render_features` at the pixels of a ``size`` image that a nearest-neighbour resize
@@ -168,8 +162,6 @@ class Renderer:
         footprint at the configured samples per pixel; arrays (gh, gw, 3) (the fireflies are judged
         on the grid). Needs the transparent-shadow integrator."""
         import drjit as dr
-
-        from sim.jit import channels, to_dr_points
 
         if self._integrator != INTEGRATORS["transparent_shadows"]:
             raise ValueError(f"a grid render needs the transparent-shadow integrator, this renderer uses "
@@ -187,6 +179,13 @@ class Renderer:
                                        mi.Ray3f(to_dr_points(mi, o), to_dr_points(mi, d, mi.Vector3f)))
         samples = channels([L[0], L[1], L[2], *aovs]).T.astype(np.float32)
         img = samples.reshape(len(rows), len(cols), spp, -1).mean(axis=2)
+        return self._split_channels(img, features)
+
+    def _split_channels(self, img: np.ndarray, features: bool) -> tuple:
+        """(linear, albedo, normal) of an (..., 3 or 9) render: the radiance with NaN/inf samples
+        zeroed and fireflies removed (unless ``config.firefly_ratio`` is None); the features, or
+        ``None`` without ``features``."""
+        cfg = self.config
         linear = np.nan_to_num(img[..., :3], nan=0.0, posinf=0.0)
         if cfg.firefly_ratio is not None:
             linear = remove_fireflies(linear, cfg.firefly_ratio, cfg.firefly_floor)
