@@ -3,6 +3,8 @@ completion sweep's points, the oracle per object)."""
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import sys
 
 
@@ -34,3 +36,37 @@ def _one_torch_thread() -> None:
     import torch
 
     torch.set_num_threads(1)
+
+
+def freeze_heap() -> None:
+    """Collect the garbage, then move every object alive now out of the cyclic collector's sight
+    (``gc.freeze``) until :func:`thaw_heap`.
+
+    Why: a trials process holds about 400 000 long-lived objects (torch's modules and the int8
+    DFNet's FX graph among them), and every full collection walks them all: 0.22 s each on an AMD
+    EPYC, one per new scene state in the renderer (``sim.render.Renderer.mitsuba_scene``) besides
+    the interpreter's own. Frozen, a collection walks only what was made since (0.04 s). Objects
+    freed by their reference count still go at once; only reference cycles among the frozen wait
+    for the thaw.
+    """
+    gc.collect()
+    gc.freeze()
+
+
+def thaw_heap() -> None:
+    """Undo :func:`freeze_heap`: the frozen objects are collectable again."""
+    gc.unfreeze()
+
+
+@contextlib.contextmanager
+def frozen_heap():
+    """:func:`freeze_heap` for the block (a run's set-up done, its loop to come), then
+    :func:`thaw_heap`; inside a block already frozen it does nothing."""
+    if gc.get_freeze_count():
+        yield
+        return
+    freeze_heap()
+    try:
+        yield
+    finally:
+        thaw_heap()

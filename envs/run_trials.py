@@ -20,6 +20,7 @@ import numpy as np
 
 from envs.backends import SIM_IMAGE_SIZE, backend_from_options
 from envs.attempt_strips import save_attempt_strip
+from envs.processes import freeze_heap, frozen_heap, thaw_heap
 from envs.rerun_log import Recording
 from envs.rerun_trials import TrialRecorder
 from grasping.depth_sources import check_depth_spec, spec_rgb_grid, spec_uses_ground_truth, spec_uses_rgb
@@ -208,10 +209,11 @@ def run_trials(opts: TrialsOptions, backend=None, progress: bool = True,
         # built once per depth source (weights loaded once), before the backend moves anything: a
         # missing weights file fails here
         pipelines = {d: GraspPipeline(opts.pipeline_config(d)) for d in opts.depths}
-        if backend is not None:
+        with contextlib.ExitStack() as stack:
+            if backend is None:  # the real backend stops the arm if anything raises
+                backend = stack.enter_context(make_trials_backend(opts))
+            stack.enter_context(frozen_heap())  # after the set-up, before the first scene is loaded
             return {d: _run_one(opts, backend, p, progress, prompt, rec) for d, p in pipelines.items()}
-        with make_trials_backend(opts) as own:  # the real backend stops the arm if anything raises
-            return {d: _run_one(opts, own, p, progress, prompt, rec) for d, p in pipelines.items()}
 
 
 def _recording(opts: TrialsOptions):
@@ -273,6 +275,7 @@ def _one_experiment(opts: TrialsOptions, depth: str, index: int) -> ExperimentRe
         _drop_last_job()
         _last_job.update(key=key, pipeline=GraspPipeline(opts.pipeline_config(depth)),
                          backend=make_trials_backend(opts).__enter__())
+        freeze_heap()  # the job's set-up is done (envs.processes.freeze_heap); thawed when it is dropped
     try:
         return _run_one(opts, _last_job["backend"], _last_job["pipeline"], False, None, indices=(index,))[0]
     except BaseException:
@@ -282,6 +285,8 @@ def _one_experiment(opts: TrialsOptions, depth: str, index: int) -> ExperimentRe
 
 def _drop_last_job() -> None:
     backend = _last_job.pop("backend", None)
+    if backend is not None:
+        thaw_heap()
     _last_job.clear()
     if backend is not None:
         backend.__exit__(None, None, None)

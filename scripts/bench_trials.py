@@ -92,6 +92,7 @@ def _instrument_capture(camera, clock: StageClock) -> None:
 
 
 def run(args) -> dict:
+    from envs.processes import frozen_heap
     from envs.run_trials import TrialsOptions, make_trials_backend
     from grasping.pipeline import GraspPipeline, PipelineConfig
     from grasping.trials import run_experiment
@@ -108,10 +109,11 @@ def run(args) -> dict:
         backend.attempt = clock.wrap("motion_physics", backend.attempt)
         pipeline.reachable = getattr(backend, "reachable", None)
         policy = _TimedPolicy(pipeline, clock)
-        for index, seed in enumerate(opts.experiment_seeds()):
-            clock.wrap("scene_build", backend.reset)(seed)
-            pipeline.reseed(seed)
-            attempts += len(run_experiment(backend, policy, index, seed, opts.trial_config()).attempts)
+        with frozen_heap():  # as envs.run_trials runs them
+            for index, seed in enumerate(opts.experiment_seeds()):
+                clock.wrap("scene_build", backend.reset)(seed)
+                pipeline.reseed(seed)
+                attempts += len(run_experiment(backend, policy, index, seed, opts.trial_config()).attempts)
     wall = time.perf_counter() - start
     n = max(attempts, 1)
     return {"cpu": _cpu_model(), "load_avg_1min": round(os.getloadavg()[0], 1), "attempts": attempts,

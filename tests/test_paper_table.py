@@ -110,6 +110,33 @@ def test_in_processes_keeps_the_job_order():
     assert in_processes(operator.add, jobs, workers=1) == [11 * i for i in range(5)]
 
 
+def test_frozen_heap_hides_the_set_up_and_still_collects_what_the_loop_makes():
+    import gc
+    import weakref
+
+    from envs.processes import frozen_heap
+
+    class Node:
+        pass
+
+    def cycle():
+        a, b = Node(), Node()
+        a.other, b.other = b, a
+        return weakref.ref(a)
+
+    before = cycle()  # garbage made before the block: collected as the block starts
+    with frozen_heap():
+        assert before() is None and gc.get_freeze_count() > 0
+        frozen = gc.get_freeze_count()
+        with frozen_heap():  # nested: nothing changes
+            assert gc.get_freeze_count() == frozen
+        assert gc.get_freeze_count() == frozen
+        made = cycle()
+        gc.collect()
+        assert made() is None  # a cycle made inside the block is not frozen
+    assert gc.get_freeze_count() == 0
+
+
 def _without_times(experiments) -> list[dict]:
     """The records as JSON, less their wall times (which depend on the load)."""
     out = []
