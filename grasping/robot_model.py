@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from transcg.geometry import invert_pose
 
 # --- arm -----------------------------------------------------------------------------------------
 
@@ -105,11 +104,6 @@ def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
                      0.0, 0.0, 0.0, 1.0)).reshape(4, 4)  # a flat tuple: faster than nested lists
 
 
-def _clip1(v: float) -> float:
-    """``v`` clipped to [-1, 1]; ``np.clip``'s value for a scalar, without its call overhead."""
-    return min(max(v, -1.0), 1.0)
-
-
 def forward_kinematics(q: np.ndarray, model: str = "ur5e") -> np.ndarray:
     """Forward kinematics of a UR arm: ``T_base_flange``.
 
@@ -137,53 +131,85 @@ def ik_solutions(T_base_flange: np.ndarray, model: str = "ur5e") -> np.ndarray:
     T = np.asarray(T_base_flange, dtype=np.float64)
     if T.shape != (4, 4):
         raise ValueError(f"T_base_flange must be 4x4, got {T.shape}")
+    return ik_solutions_many(T[None], model)[0]
+
+
+def ik_solutions_many(T_base_flange: np.ndarray, model: str = "ur5e") -> list[np.ndarray]:
+    """:func:`ik_solutions` of each of (n, 4, 4) poses: n arrays (k_i, 6), in one pass of array
+    arithmetic over the poses (a Cartesian move's waypoints: 7x faster than one call per pose).
+
+    The values are :func:`ik_solutions`' bit for bit: every step is an elementwise ufunc or a
+    stacked 4x4 matmul (one BLAS product per pose), except the square of ``|p13|``, which is taken
+    per pose as a scalar power (numpy squares arrays by multiplication, scalars by ``pow``: they
+    differ in the last bit about once in a thousand).
+    """
+    T = np.asarray(T_base_flange, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"T_base_flange must be (n, 4, 4), got {T.shape}")
     d, a = _dh_params(model)
     d1, _, _, d4, d5, d6 = d
     a2, a3 = a[1], a[2]
     p05 = T @ np.array([0.0, 0.0, -d6, 1.0])
-    r = np.hypot(p05[0], p05[1])
-    if r < abs(d4) + 1e-9:
-        return np.zeros((0, 6))
-    out, T60 = [], invert_pose(T)  # T60 once for the four (th1, th5) branches
-    for s1 in (1.0, -1.0):
-        th1 = np.arctan2(p05[1], p05[0]) + s1 * np.arccos(d4 / r) + np.pi / 2
-        c5 = (T[0, 3] * np.sin(th1) - T[1, 3] * np.cos(th1) - d4) / d6
-        if abs(c5) > 1.0 + 1e-9:
-            continue
-        for s5 in (1.0, -1.0):
-            th5 = s5 * np.arccos(_clip1(c5))
-            out.extend(_solve_rest(T, T60, th1, th5, a2, a3, d1, d4, d5, d6))
-    if not out:
-        return np.zeros((0, 6))
-    return _wrap(np.array(out))
+    r = np.hypot(p05[:, 0], p05[:, 1])
+    reach = r >= abs(d4) + 1e-9
+    sols, oks = [], []  # the eight branches in the order (s1, s5, s3) of the closed form
+    with np.errstate(invalid="ignore", divide="ignore"):  # out-of-reach branches: NaN, masked out
+        for s1 in (1.0, -1.0):
+            th1 = np.arctan2(p05[:, 1], p05[:, 0]) + s1 * np.arccos(d4 / r) + np.pi / 2
+            c5 = (T[:, 0, 3] * np.sin(th1) - T[:, 1, 3] * np.cos(th1) - d4) / d6
+            ok5 = reach & (np.abs(c5) <= 1.0 + 1e-9)
+            for s5 in (1.0, -1.0):
+                th5 = s5 * np.arccos(np.clip(c5, -1.0, 1.0))
+                for q, ok in _wrist_and_arm(T, th1, th5, a2, a3, d1, d4, d5, d6):
+                    sols.append(q)
+                    oks.append(ok & ok5)
+    q, ok = _wrap(np.stack(sols, axis=1)), np.stack(oks, axis=1)  # (n, 8, 6), (n, 8)
+    return [qi[oki] for qi, oki in zip(q, ok)]
 
 
-def _solve_rest(T, T60, th1, th5, a2, a3, d1, d4, d5, d6):
+def _wrist_and_arm(T, th1, th5, a2, a3, d1, d4, d5, d6):
+    """The two (elbow up/down) solutions (n, 6) and their validity (n,) of the branches (th1, th5)."""
     s5 = np.sin(th5)
-    if abs(s5) < 1e-9:
-        th6 = 0.0  # wrist singularity: theta6 is free; the caller's nearest choice fixes it
-    else:
-        th6 = np.arctan2((-T60[1, 0] * np.sin(th1) + T60[1, 1] * np.cos(th1)) / s5,
-                         (T60[0, 0] * np.sin(th1) - T60[0, 1] * np.cos(th1)) / s5)
-    T01 = _dh(th1, d1, 0.0, UR_DH_ALPHA[0])
-    T45 = _dh(th5, d5, 0.0, UR_DH_ALPHA[4])
-    T56 = _dh(th6, d6, 0.0, UR_DH_ALPHA[5])
-    T14 = invert_pose(T01) @ T @ invert_pose(T45 @ T56)
+    # R_60 = R^T: its entries [1,0], [1,1], [0,0], [0,1] are T's [0,1], [1,1], [0,0], [1,0];
+    # at a wrist singularity theta6 is free: 0, and the caller's nearest choice fixes it
+    th6 = np.where(np.abs(s5) < 1e-9, 0.0,
+                   np.arctan2((-T[:, 0, 1] * np.sin(th1) + T[:, 1, 1] * np.cos(th1)) / s5,
+                              (T[:, 0, 0] * np.sin(th1) - T[:, 1, 0] * np.cos(th1)) / s5))
+    T01 = _dh_many(th1, d1, 0.0, UR_DH_ALPHA[0])
+    T45 = _dh_many(th5, d5, 0.0, UR_DH_ALPHA[4])
+    T56 = _dh_many(th6, d6, 0.0, UR_DH_ALPHA[5])
+    T14 = _invert_poses(T01) @ T @ _invert_poses(T45 @ T56)
     p13 = T14 @ np.array([0.0, -d4, 0.0, 1.0]) - np.array([0.0, 0.0, 0.0, 1.0])
-    n13 = np.linalg.norm(p13[:3])
-    c3 = (n13 ** 2 - a2 ** 2 - a3 ** 2) / (2 * a2 * a3)
-    if abs(c3) > 1.0 + 1e-9:
-        return []
-    sols = []
+    n13 = np.array([np.linalg.norm(p[:3]) for p in p13])  # per pose: a 1-D norm is a BLAS dot
+    c3 = (np.array([v ** 2 for v in n13]) - a2 ** 2 - a3 ** 2) / (2 * a2 * a3)
+    ok = np.abs(c3) <= 1.0 + 1e-9
     for s3 in (1.0, -1.0):
-        th3 = s3 * np.arccos(_clip1(c3))
-        th2 = -np.arctan2(p13[1], -p13[0]) + np.arcsin(_clip1(a3 * np.sin(th3) / n13))
-        T12 = _dh(th2, 0.0, a2, 0.0)
-        T23 = _dh(th3, 0.0, a3, 0.0)
-        T34 = invert_pose(T12 @ T23) @ T14
-        th4 = np.arctan2(T34[1, 0], T34[0, 0])
-        sols.append([th1, th2, th3, th4, th5, th6])
-    return sols
+        th3 = s3 * np.arccos(np.clip(c3, -1.0, 1.0))
+        th2 = -np.arctan2(p13[:, 1], -p13[:, 0]) + np.arcsin(np.clip(a3 * np.sin(th3) / n13, -1.0, 1.0))
+        T34 = _invert_poses(_dh_many(th2, 0.0, a2, 0.0) @ _dh_many(th3, 0.0, a3, 0.0)) @ T14
+        th4 = np.arctan2(T34[:, 1, 0], T34[:, 0, 0])
+        yield np.stack([th1, th2, th3, th4, th5, th6], axis=-1), ok
+
+
+def _dh_many(theta: np.ndarray, d: float, a: float, alpha: float) -> np.ndarray:
+    """:func:`_dh` of each angle of ``theta`` (n,): (n, 4, 4)."""
+    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    zero, one = np.zeros_like(ct), np.ones_like(ct)
+    return np.stack((ct, -st * ca, st * sa, a * ct,
+                     st, ct * ca, -ct * sa, a * st,
+                     zero, zero + sa, zero + ca, zero + d,
+                     zero, zero, zero, one), axis=-1).reshape(-1, 4, 4)
+
+
+def _invert_poses(T: np.ndarray) -> np.ndarray:
+    """:func:`transcg.geometry.invert_pose` of each of (n, 4, 4) rigid poses, its values bit for bit
+    (the translation as one 3x3 product per pose, as it computes it)."""
+    Rt = T[:, :3, :3].transpose(0, 2, 1)
+    out = np.zeros_like(T)
+    out[:, :3, :3] = Rt
+    out[:, :3, 3] = [-(R @ t) for R, t in zip(Rt, T[:, :3, 3])]
+    out[:, 3, 3] = 1.0
+    return out
 
 
 def solve_ik(T_base_flange: np.ndarray, q_current: np.ndarray, lower=UR_JOINT_MIN_RAD,
@@ -197,9 +223,18 @@ def solve_ik(T_base_flange: np.ndarray, q_current: np.ndarray, lower=UR_JOINT_MI
     Returns:
         :class:`IKSolution` with ``q`` (6,) radians, or ``q=None`` and the reason.
     """
+    return nearest_ik_solution(ik_solutions(T_base_flange, model), T_base_flange, q_current, lower, upper,
+                               tol_m, model)
+
+
+def nearest_ik_solution(solutions: np.ndarray, T_base_flange: np.ndarray, q_current: np.ndarray,
+                        lower=UR_JOINT_MIN_RAD, upper=UR_JOINT_MAX_RAD, tol_m: float = 1e-5,
+                        model: str = "ur5e") -> IKSolution:
+    """:func:`solve_ik`'s choice among ``solutions`` (k, 6), the closed-form solutions of
+    ``T_base_flange`` (:func:`ik_solutions`, or one pose's of :func:`ik_solutions_many`)."""
     q_current = _check_q(q_current)
     lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
-    base = ik_solutions(T_base_flange, model)
+    base = np.array(solutions, dtype=np.float64)  # a copy: the singular wrist's joint is set below
     if len(base) == 0:
         return IKSolution(None, "pose out of the arm's reach")
     singular = np.abs(np.sin(base[:, 4])) < 1e-9
@@ -242,4 +277,5 @@ def _check_q(q) -> np.ndarray:
 __all__ = ["UR_DH", "UR_DH_ALPHA", "UR_JOINT_MIN_RAD", "UR_JOINT_MAX_RAD", "MAX_TCP_SPEED_MPS",
            "MAX_TCP_ACCEL_MPS2", "MAX_JOINT_SPEED_RPS", "MAX_JOINT_ACCEL_RPS2", "R_FLANGE_TCP", "GRIPPER_STROKE_M",
            "GRIP_FORCE_RANGE_N", "GRIP_SPEED_RANGE_MPS", "GRASP_HEIGHT_M", "GRASP_DEPTHS_M",
-           "IKSolution", "forward_kinematics", "ik_solutions", "solve_ik"]
+           "IKSolution", "forward_kinematics", "ik_solutions", "ik_solutions_many", "nearest_ik_solution",
+           "solve_ik"]

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from grasping.robot_model import forward_kinematics, ik_solutions
+from grasping.robot_model import UR_DH, UR_DH_ALPHA, _dh, _wrap, forward_kinematics, ik_solutions, ik_solutions_many
+from transcg.geometry import invert_pose
 from sim.physics.motion import cartesian_to_joints, plan_linear
 from sim.physics.primitives import box_object
 from sim.physics.robot_config import RobotWorldConfig
@@ -68,6 +69,59 @@ def test_ik_solutions_still_round_trip():
         T = forward_kinematics(q)
         sols = ik_solutions(T)
         assert len(sols) and min(np.abs(forward_kinematics(s) - T).max() for s in sols) < 1e-9
+
+
+def _ik_one_pose(T, model="ur5e"):
+    """ik_solutions as one pose's scalar closed form (the code ik_solutions_many replaced)."""
+    clip1 = lambda v: min(max(v, -1.0), 1.0)  # noqa: E731
+    d, a = (np.asarray(v) for v in UR_DH[model])
+    d1, _, _, d4, d5, d6 = d
+    a2, a3 = a[1], a[2]
+    p05 = T @ np.array([0.0, 0.0, -d6, 1.0])
+    r = np.hypot(p05[0], p05[1])
+    if r < abs(d4) + 1e-9:
+        return np.zeros((0, 6))
+    out, T60 = [], invert_pose(T)
+    for s1 in (1.0, -1.0):
+        th1 = np.arctan2(p05[1], p05[0]) + s1 * np.arccos(d4 / r) + np.pi / 2
+        c5 = (T[0, 3] * np.sin(th1) - T[1, 3] * np.cos(th1) - d4) / d6
+        if abs(c5) > 1.0 + 1e-9:
+            continue
+        for s5 in (1.0, -1.0):
+            th5 = s5 * np.arccos(clip1(c5))
+            s5v = np.sin(th5)
+            th6 = 0.0 if abs(s5v) < 1e-9 else np.arctan2(
+                (-T60[1, 0] * np.sin(th1) + T60[1, 1] * np.cos(th1)) / s5v,
+                (T60[0, 0] * np.sin(th1) - T60[0, 1] * np.cos(th1)) / s5v)
+            T14 = (invert_pose(_dh(th1, d1, 0.0, UR_DH_ALPHA[0])) @ T
+                   @ invert_pose(_dh(th5, d5, 0.0, UR_DH_ALPHA[4]) @ _dh(th6, d6, 0.0, UR_DH_ALPHA[5])))
+            p13 = T14 @ np.array([0.0, -d4, 0.0, 1.0]) - np.array([0.0, 0.0, 0.0, 1.0])
+            n13 = np.linalg.norm(p13[:3])
+            c3 = (n13 ** 2 - a2 ** 2 - a3 ** 2) / (2 * a2 * a3)
+            if abs(c3) > 1.0 + 1e-9:
+                continue
+            for s3 in (1.0, -1.0):
+                th3 = s3 * np.arccos(clip1(c3))
+                th2 = -np.arctan2(p13[1], -p13[0]) + np.arcsin(clip1(a3 * np.sin(th3) / n13))
+                T34 = invert_pose(_dh(th2, 0.0, a2, 0.0) @ _dh(th3, 0.0, a3, 0.0)) @ T14
+                out.append([th1, th2, th3, np.arctan2(T34[1, 0], T34[0, 0]), th5, th6])
+    return _wrap(np.array(out)) if out else np.zeros((0, 6))
+
+
+def test_ik_of_many_poses_equals_the_scalar_closed_form_bit_for_bit():
+    rng = np.random.default_rng(4)
+    qs = rng.uniform(-3, 3, (400, 6))
+    qs[::5, 4] = 0.0  # singular wrists: theta6 free
+    Ts = np.stack([forward_kinematics(q) for q in qs])
+    Ts[::7, :3, 3] *= 3.0  # out of reach
+    Ts[3::7, :3, 3] *= 1e-3  # at the base axis
+    many = ik_solutions_many(Ts)
+    assert sum(len(m) == 0 for m in many) >= 50 and max(len(m) for m in many) == 8
+    for T, sols in zip(Ts, many):
+        ref = _ik_one_pose(T)
+        assert sols.shape == ref.shape
+        np.testing.assert_array_equal(sols, ref)
+        np.testing.assert_array_equal(ik_solutions(T), ref)
 
 
 def _contact_forces_per_struct(world):

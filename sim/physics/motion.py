@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grasping.robot_model import UR_JOINT_MAX_RAD, UR_JOINT_MIN_RAD, solve_ik
+from grasping.robot_model import (UR_JOINT_MAX_RAD, UR_JOINT_MIN_RAD, ik_solutions_many, nearest_ik_solution,
+                                  solve_ik)
 from transcg.geometry import rotation_angle_deg
 
 
@@ -150,9 +151,9 @@ def cartesian_to_joints(traj: CartesianTrajectory, q_start: np.ndarray, T_flange
     if not goal.reachable:
         return times[:1], np.array(qs), f"goal unreachable: {goal.reason}"
     dt = max(times[1] - times[0], 1e-12)  # a zero-length move has one zero-length step
-    poses = traj.sample_many(times[1:])  # (n, 4, 4) T_base_tcp, all waypoints in one slerp
-    for t, T_base_tcp in zip(times[1:], poses):
-        sol = solve_ik(T_base_tcp @ T_tcp_flange, qs[-1])
+    flanges = traj.sample_many(times[1:]) @ T_tcp_flange  # (n, 4, 4): all waypoints in one slerp
+    for t, T_base_flange, solutions in zip(times[1:], flanges, ik_solutions_many(flanges)):
+        sol = nearest_ik_solution(solutions, T_base_flange, qs[-1])
         if not sol.reachable:
             return times[: len(qs)], np.array(qs), f"unreachable at t={t:.3f}s: {sol.reason}"
         step = np.max(np.abs(sol.q - qs[-1])) / dt
