@@ -168,7 +168,7 @@ def main(argv=None) -> dict:
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.paper:
-        return paper_main(args)
+        return paper_main(args, sys.argv[1:] if argv is None else list(argv))
     if args.per_object:
         return per_object_main(args)
     if args.validation and (args.backend != "sim" or args.rerun):
@@ -217,8 +217,9 @@ def per_object_main(args) -> dict:
     return results
 
 
-def paper_main(args) -> dict:
-    """``--paper``: every depth source with the paper's protocol; writes the table and chart."""
+def paper_main(args, argv: list[str]) -> dict:
+    """``--paper``: every depth source with the paper's protocol; writes the table and chart
+    (``argv``: the command line, quoted in the table)."""
     from envs.paper_table import PAPER_DEPTHS, markdown_table, paper_options, run_paper, write_paper_outputs
     from grasping.pipeline import parse_planner_options
     from grasping.trials import format_table_v
@@ -242,17 +243,33 @@ def paper_main(args) -> dict:
         else:
             print(format_table_v(r.experiments, title=f"\nTable V ({r.depth}, sim/{r.engine}/{r.camera}, "
                                                        f"{r.wall_s / 60:.1f} min)"))
-    command = ("python scripts/grasp_trials.py --paper" + (f" --seed {args.seed}" if args.seed else "")
-               + (f" --depth {','.join(plugins)}" if plugins else "")
-               + (f" --planner {args.planner}" if args.planner else "")
-               + (f" --guarded-retry {args.guarded_retry}" if args.guarded_retry is not None else "")
-               + (f" --guarded-approach {args.guarded_approach}" if args.guarded_approach is not None else "")
-               + (f" --guarded-recenter {args.guarded_recenter}" if args.guarded_recenter is not None else ""))
+    command = table_command(argv)
     paths = write_paper_outputs(rows, args.out_dir, {**opts.to_dict(), "wall_time_s": wall}, command)
     print(f"\n{markdown_table(rows)}\n\nwrote {', '.join(map(str, paths.values()))} in {wall / 60:.1f} min")
     summary = {f"{r.depth}/{r.engine}": (r.totals or {"skipped": r.skipped}) for r in rows}
     print(json.dumps({"wall_time_s": wall, "totals": summary}))
     return {"rows": rows, "wall_time_s": wall}
+
+
+#: Options that do not change what the table measures, left out of the command it quotes (with
+#: the number of values each takes).
+OPERATIONAL_OPTIONS = {"--workers": 1, "--no-progress": 0, "--out-dir": 1}
+
+
+def table_command(argv: list[str]) -> str:
+    """The command line a table quotes: ``argv`` (this script's arguments) less
+    :data:`OPERATIONAL_OPTIONS`, so that every option that shaped the rows is named."""
+    import shlex
+
+    kept, i = [], 0
+    while i < len(argv):
+        name = argv[i].split("=", 1)[0]
+        if name in OPERATIONAL_OPTIONS:
+            i += 1 + (OPERATIONAL_OPTIONS[name] if "=" not in argv[i] else 0)
+            continue
+        kept.append(argv[i])
+        i += 1
+    return " ".join(["python scripts/grasp_trials.py", *map(shlex.quote, kept)])
 
 
 def paper_plugins(args) -> tuple:

@@ -463,3 +463,12 @@ def test_the_pipeline_remembers_failed_grasps_until_the_next_experiment():
     np.testing.assert_allclose(pipeline.failed[0], ROW.tcp_pose()[:3, 3])  # the contact centre
     pipeline.reseed(5)
     assert pipeline.failed == []
+
+
+def test_the_paper_table_quotes_every_option_that_shaped_its_rows():
+    command = load_script("grasp_trials").table_command
+    argv = ["--paper", "--workers", "2", "--network-rgb", "--out-dir=runs/x", "--no-progress",
+            "--planner", "ray_approach_max_deg=30", "--out-dir", "docs", "--seed", "7"]
+    assert command(argv) == ("python scripts/grasp_trials.py --paper --network-rgb --planner "
+                             "ray_approach_max_deg=30 --seed 7")
+    assert command(["--paper", "--depth", "a b"]) == "python scripts/grasp_trials.py --paper --depth 'a b'"
