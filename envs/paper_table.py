@@ -71,7 +71,7 @@ def _row_options(opts: TrialsOptions, engine: str, depth: str) -> TrialsOptions:
     # log (strips, a Rerun recording) shows it; the attempts are the same either way
     skip_rgb = opts.strip_dir is None and opts.rerun is None and not spec_uses_rgb(depth)
     # network_rgb: only for a row that reads the RGB through a nearest resize (a plug-in reads all of it)
-    network_rgb = opts.network_rgb and spec_rgb_grid(depth) is not None
+    network_rgb = opts.network_rgb if spec_rgb_grid(depth) is not None else False
     return dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera, skip_rgb=skip_rgb,
                                network_rgb=network_rgb)
 

@@ -89,9 +89,12 @@ class TrialsOptions:
     #: draw new sensor noise; ``SimBackendConfig.reuse_still_m``)
     render_every_capture: bool = False
     #: sim: path-trace the RGB only at the pixels the DFNet sources read (their nearest resize to
-    #: the working size: a third of the RGB's time at 640×360; ``SimBackendConfig.rgb_grid``); the
-    #: strips and recordings then show it blocky. Needs every RGB-reading source to be a DFNet one.
-    network_rgb: bool = False
+    #: the working size: a third of the RGB's time at 640×360; ``SimBackendConfig.rgb_grid``;
+    #: docs/trials.md#where-an-attempts-time-goes). None (the default): wherever it can, i.e. on the
+    #: sim backend, without strips or a Rerun recording (which show the image) and when every
+    #: RGB-reading source reads it through one nearest resize; True: required (refused elsewhere);
+    #: False: every pixel.
+    network_rgb: bool | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -134,17 +137,25 @@ class TrialsOptions:
                 raise ValueError(f"--{name.replace('_', '-')} needs {n} numbers, got {len(value)}")
 
     def rgb_grid(self) -> tuple[int, int] | None:
-        """The sim camera's ``rgb_grid``: with ``network_rgb``, the one grid every RGB-reading
-        depth source reads (``grasping.depth_sources.spec_rgb_grid``), else ``None``."""
-        if not self.network_rgb:
+        """The sim camera's ``rgb_grid``: the one grid every RGB-reading depth source reads
+        (``grasping.depth_sources.spec_rgb_grid``) where ``network_rgb`` applies, else ``None``
+        (every pixel)."""
+        if self.network_rgb is False:
             return None
+        required = self.network_rgb is True
         if self.backend != "sim":
-            raise ValueError("--network-rgb applies to the sim backend (a real camera gives every pixel)")
+            if required:
+                raise ValueError("--network-rgb applies to the sim backend (a real camera gives every pixel)")
+            return None
+        if not required and (self.strip_dir is not None or self.rerun is not None):
+            return None  # the images are looked at: every pixel
         readers = [d for d in self.depths if spec_uses_rgb(d)]
         grids = {spec_rgb_grid(d) for d in readers}
         if None in grids or len(grids) > 1:
-            raise ValueError(f"--network-rgb needs every depth source that reads the RGB to read it through "
-                             f"one nearest resize (dfnet, dfnet_paper), got {readers}")
+            if required:
+                raise ValueError(f"--network-rgb needs every depth source that reads the RGB to read it through "
+                                 f"one nearest resize (dfnet, dfnet_paper), got {readers}")
+            return None
         return grids.pop() if grids else None
 
     def pipeline_config(self, depth: str) -> PipelineConfig:

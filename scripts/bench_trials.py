@@ -3,7 +3,7 @@
 
     python scripts/bench_trials.py [--experiments 1] [--num-objects 3] [--depth inpaint]
                                    [--camera d435] [--quality preview] [--engine mujoco] [--seed 0]
-                                   [--render-every-capture] [--network-rgb]
+                                   [--render-every-capture] [--[no-]network-rgb]
 
 Runs the trials' protocol (``grasping.trials.run_experiment`` on the sim backend, as
 ``scripts/grasp_trials.py`` does) with a clock around each stage: the scene build of an
@@ -12,8 +12,9 @@ planning (depth source, cloud, detector, selection) and the motion and physics o
 Wall-clock and process CPU seconds (all threads of this process: on a shared machine the CPU
 time is the steadier figure) per attempt; prints a table, then one JSON line. A capture of a
 scene the last attempt did not move keeps the previous renders (``SimBackendConfig.reuse_still_m``);
-``--render-every-capture`` renders each one, for the ratio. ``--network-rgb`` path-traces only the
-RGB pixels DFNet reads (``TrialsOptions.network_rgb``).
+``--render-every-capture`` renders each one, for the ratio. As in the trials, the DFNet rows
+path-trace only the RGB pixels the network reads (``TrialsOptions.network_rgb``);
+``--no-network-rgb`` renders every pixel.
 """
 
 from __future__ import annotations
@@ -123,7 +124,7 @@ def run(args) -> dict:
             "config": {"camera": args.camera, "quality": args.quality, "engine": args.engine, "depth": args.depth,
                        "image_size": list(args.image_size), "num_objects": args.num_objects,
                        "experiments": args.experiments, "seed": args.seed,
-                       "render_every_capture": args.render_every_capture, "network_rgb": args.network_rgb}}
+                       "render_every_capture": args.render_every_capture, "network_rgb": opts.rgb_grid() is not None}}
 
 
 @cli_errors
@@ -142,8 +143,9 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--render-every-capture", action="store_true",
                    help="render every capture, even of a scene the last attempt did not move (the old capture)")
-    p.add_argument("--network-rgb", action="store_true",
-                   help="path-trace only the RGB pixels DFNet reads (its nearest resize to 320x240)")
+    p.add_argument("--network-rgb", action=argparse.BooleanOptionalAction, default=None,
+                   help="path-trace only the RGB pixels DFNet reads (its nearest resize to 320x240); "
+                   "--no-network-rgb: every pixel; default: as grasp_trials.py, the grid where it applies")
     result = run(p.parse_args(argv))
     print(f"{result['attempts']} attempts, {result['captures']} captures ({result['captures_reused']} of a still "
           f"scene), {result['wall_s']} s wall, load {result['load_avg_1min']} ({result['cpu']})")

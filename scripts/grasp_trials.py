@@ -101,10 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render-every-capture", action="store_true",
                    help="sim: render every capture anew, even after an attempt that moved nothing (default: such a "
                    "capture keeps the last renders and draws new sensor noise; docs/sensors.md)")
-    p.add_argument("--network-rgb", action="store_true",
+    p.add_argument("--network-rgb", action=argparse.BooleanOptionalAction, default=None,
                    help="sim: path-trace the RGB only at the pixels DFNet reads (its nearest resize to 320x240: a "
-                   "third of the RGB's time at 640x360; strips show it blocky); for dfnet and dfnet_paper rows "
-                   "(docs/trials.md#where-an-attempts-time-goes); default: every pixel")
+                   "third of the RGB's time at 640x360), for dfnet and dfnet_paper rows "
+                   "(docs/trials.md#where-an-attempts-time-goes); --no-network-rgb: every pixel; default: the "
+                   "grid wherever it applies (sim, no --strip or --rerun, DFNet sources only)")
     p.add_argument("--device", help="torch device of DFNet, the learned detector and plug-ins: cpu, cuda, cuda:1 "
                    "(default: CUDA when available, else CPU)")
     p.add_argument("--on-plugin-error", default="continue", choices=("continue", "stop"),

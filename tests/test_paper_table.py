@@ -227,16 +227,24 @@ def test_network_rgb_renders_the_dfnet_grid_and_only_for_sources_that_read_it(mo
     built = []
     monkeypatch.setattr(run_trials_module, "backend_from_options", lambda name, **kw: built.append(kw) or (None,))
     make_trials_backend(TrialsOptions(depths=("raw", "dfnet"), network_rgb=True))
-    make_trials_backend(TrialsOptions(depths=("dfnet",)))
-    assert built[0]["rgb_grid"] == (320, 240) and built[1]["rgb_grid"] is None
+    make_trials_backend(TrialsOptions(depths=("dfnet",), network_rgb=False))
+    make_trials_backend(TrialsOptions(depths=("dfnet",)))  # the default: the grid where it applies
+    assert [b["rgb_grid"] for b in built] == [(320, 240), None, (320, 240)]
     with pytest.raises(ValueError, match="network-rgb"):
         TrialsOptions(depths=("dfnet", "my_module:make_net"), network_rgb=True)
     with pytest.raises(ValueError, match="network-rgb"):
         TrialsOptions(depths=("dfnet",), backend="real", real_config="cell.json", network_rgb=True)
-    # Table V: a plug-in's row renders every pixel, the DFNet rows the grid
-    opts = paper_options(network_rgb=True)
-    assert not _row_options(opts, "mujoco", "my_module:make_net").network_rgb
-    assert _row_options(opts, "mujoco", "dfnet_paper").rgb_grid() == (320, 240)
+    # by default, every pixel where the grid does not apply or the images are looked at
+    assert TrialsOptions(depths=("dfnet", "my_module:make_net")).rgb_grid() is None
+    assert TrialsOptions(depths=("dfnet",), backend="real", real_config="cell.json").rgb_grid() is None
+    assert TrialsOptions(depths=("dfnet",), strip_dir="strips").rgb_grid() is None
+    assert TrialsOptions(depths=("dfnet",), rerun="t.rrd").rgb_grid() is None
+    assert TrialsOptions(depths=("dfnet",), strip_dir="strips", network_rgb=True).rgb_grid() == (320, 240)
+    # Table V: a plug-in's row renders every pixel, the DFNet rows the grid (asked for or by default)
+    for opts in (paper_options(network_rgb=True), paper_options()):
+        assert not _row_options(opts, "mujoco", "my_module:make_net").rgb_grid()
+        assert _row_options(opts, "mujoco", "dfnet_paper").rgb_grid() == (320, 240)
+    assert _row_options(paper_options(network_rgb=False), "mujoco", "dfnet").rgb_grid() is None
 
 
 def test_the_planners_preshape_margin_is_also_the_opening_the_gripper_executes(monkeypatch):
