@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.run_trials import TrialsOptions, run_in_processes, run_trials
-from grasping.depth_sources import spec_rgb_grid, spec_uses_rgb, spec_uses_sensor
+from grasping.depth_sources import spec_rgb_grid, spec_uses_sensor
 from grasping.pipeline import GraspPipeline, MissingWeightsError, PipelineConfig
 from grasping.trials import PAPER_SUCCESS_FOOTNOTE, ExperimentRecord, paper_success_cell, phantom_cell, total, write_json
 from transcg.io import atomic_write_bytes, atomic_write_text
@@ -68,8 +68,8 @@ def _row_options(opts: TrialsOptions, engine: str, depth: str) -> TrialsOptions:
     """The trials options of one row: ``depth`` on ``engine``."""
     camera = opts.camera if spec_uses_sensor(depth) else "ideal"
     # a row whose depth never looks at the RGB skips its render (most of a capture), unless an image
-    # log (strips, a Rerun recording) shows it; the attempts are the same either way
-    skip_rgb = opts.strip_dir is None and opts.rerun is None and not spec_uses_rgb(depth)
+    # log (strips, a Rerun recording) shows it (TrialsOptions.skip_rgb None, unless asked to render)
+    skip_rgb = False if opts.skip_rgb is False else None
     # network_rgb: only for a row that reads the RGB through a nearest resize (a plug-in reads all of it)
     network_rgb = opts.network_rgb if spec_rgb_grid(depth) is not None else False
     return dataclasses.replace(opts, depths=(depth,), engine=engine, camera=camera, skip_rgb=skip_rgb,

@@ -73,7 +73,10 @@ class TrialsOptions:
     tracker_pose: tuple | None = None
     on_plugin_error: str = "continue"  # a plug-in's failure: record it and go on, or "stop" that source's run
     device: str | None = None  # torch device of DFNet, the learned detector and plug-ins (None: their defaults)
-    skip_rgb: bool = False  # sim: capture a black RGB (only where no depth source looks at it, no strips)
+    #: sim: capture a black RGB instead of rendering it, where nothing looks at it (no depth source
+    #: reads it, no strips, no Rerun recording); None (the default): wherever that holds; False:
+    #: always render (the attempts are the same either way)
+    skip_rgb: bool | None = None
     #: PipelineConfig overrides of the grasp selection (``grasping.pipeline.PLANNER_OPTIONS``, e.g.
     #: ``{"ray_approach_max_deg": 30}``); {}: Table V's planner
     planner: dict = field(default_factory=dict)
@@ -116,10 +119,9 @@ class TrialsOptions:
                 raise ValueError(f"{flag} needs the sim backend (the real arm offers no guarded move yet)")
         ExecuteConfig(guarded_retry_m=self.guarded_retry_m, guarded_approach_n=self.guarded_approach_n,
                       guarded_recenter_m=self.guarded_recenter_m)  # validates them together
-        if self.skip_rgb and (self.backend != "sim" or self.strip_dir is not None
-                              or any(spec_uses_rgb(d) for d in self.depths)):
-            raise ValueError(f"skip_rgb needs the sim backend, no strips and depth sources that never look at the "
-                             f"RGB (raw, inpaint, gt, degraded), got {self.depths}")
+        if self.skip_rgb and not self._nothing_looks_at_rgb():
+            raise ValueError(f"skip_rgb needs the sim backend, no strips or Rerun recording and depth sources that "
+                             f"never look at the RGB (raw, inpaint, gt, degraded), got {self.depths}")
         if self.network_rgb:
             self.rgb_grid()  # raises unless every source that reads the RGB reads it on one grid
         oracles = [d for d in self.depths if spec_uses_ground_truth(d)]
@@ -135,6 +137,14 @@ class TrialsOptions:
             value = getattr(self, name)
             if value is not None and len(value) != n:
                 raise ValueError(f"--{name.replace('_', '-')} needs {n} numbers, got {len(value)}")
+
+    def _nothing_looks_at_rgb(self) -> bool:
+        return (self.backend == "sim" and self.strip_dir is None and self.rerun is None
+                and not any(spec_uses_rgb(d) for d in self.depths))
+
+    def renders_rgb(self) -> bool:
+        """Whether the sim capture renders the RGB (``skip_rgb``)."""
+        return self.skip_rgb is False or not self._nothing_looks_at_rgb()
 
     def rgb_grid(self) -> tuple[int, int] | None:
         """The sim camera's ``rgb_grid``: the one grid every RGB-reading depth source reads
@@ -187,7 +197,7 @@ def make_trials_backend(opts: TrialsOptions):
     return backend_from_options(opts.backend, engine=opts.engine, camera=opts.camera, quality=opts.quality,
                                 image_size=tuple(opts.image_size), scene_type="cluttered", split=opts.split,
                                 num_objects=opts.num_objects, objects_dir=opts.objects_dir, mesh_scale=opts.mesh_scale,
-                                drop_xyz=opts.drop_xyz, render_rgb=not opts.skip_rgb, rgb_grid=opts.rgb_grid(),
+                                drop_xyz=opts.drop_xyz, render_rgb=opts.renders_rgb(), rgb_grid=opts.rgb_grid(),
                                 guarded_retry_m=opts.guarded_retry_m, guarded_approach_n=opts.guarded_approach_n,
                                 guarded_recenter_m=opts.guarded_recenter_m,
                                 preshape_margin_m=opts.planner.get("preshape_margin_m"),

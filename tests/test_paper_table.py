@@ -191,7 +191,7 @@ def test_rows_that_never_look_at_the_rgb_skip_its_render(monkeypatch, tmp_path):
     seen = {}
 
     def fake_run_trials(run, progress=True):
-        seen[(run.engine, run.depths[0], run.strip_dir is not None)] = run.skip_rgb
+        seen[(run.engine, run.depths[0], run.strip_dir is not None)] = not run.renders_rgb()
         return {run.depths[0]: []}
 
     monkeypatch.setattr(paper_table, "run_trials", fake_run_trials)
@@ -204,6 +204,23 @@ def test_rows_that_never_look_at_the_rgb_skip_its_render(monkeypatch, tmp_path):
     assert not any(seen.values())  # the strips show the RGB
     run_paper(paper_options(experiments=1, rerun=str(tmp_path / "t.rrd")), depths=("raw",), progress=False)
     assert not any(seen.values())  # so does a Rerun recording
+    seen.clear()
+    run_paper(paper_options(experiments=1, skip_rgb=False), depths=("raw",), progress=False)
+    assert seen == {("mujoco", "raw", False): False}  # asked to render
+
+
+def test_trials_skip_the_rgb_by_default_only_where_nothing_looks_at_it(monkeypatch):
+    import envs.run_trials as run_trials_module
+    from envs.run_trials import TrialsOptions, make_trials_backend
+
+    built = []
+    monkeypatch.setattr(run_trials_module, "backend_from_options", lambda name, **kw: built.append(kw) or (None,))
+    for opts in (TrialsOptions(depths=("raw", "gt")), TrialsOptions(depths=("raw", "dfnet")),
+                 TrialsOptions(depths=("raw",), strip_dir="s"), TrialsOptions(depths=("raw",), skip_rgb=False)):
+        make_trials_backend(opts)
+    assert [b["render_rgb"] for b in built] == [False, True, True, True]
+    with pytest.raises(ValueError, match="skip_rgb"):
+        TrialsOptions(depths=("raw",), rerun="t.rrd", skip_rgb=True)
 
 
 def test_render_every_capture_turns_the_reuse_off_in_sim_only(monkeypatch):
