@@ -150,7 +150,8 @@ def point_options(point: SweepPoint, config: SweepConfig) -> TrialsOptions:
                          depths=(point.spec,), engine=config.engine, camera=camera, quality=config.quality,
                          image_size=tuple(config.image_size), dfnet_weights=config.dfnet_weights,
                          skip_rgb=not spec_uses_rgb(point.spec), planner=dict(config.planner),
-                         guarded_retry_m=config.guarded_retry_m)
+                         guarded_retry_m=config.guarded_retry_m,
+                         network_rgb=False)  # every pixel, as the sweep's points so far (a resume mixes no two)
 
 
 def is_done(experiments, config: SweepConfig) -> bool:
