@@ -54,8 +54,11 @@ motion) is recorded in runs/demo/demo.rrd: open it with `.venv/bin/rerun runs/de
 @cli_errors
 def main(argv=None) -> int:
     """Print the explanation, run ``scripts/grasp_trials.py`` with ``DEMO_ARGS`` + ``argv``; its exit code."""
+    extra = list(sys.argv[1:] if argv is None else argv)
+    if {"-h", "--help"} & set(extra):  # the options are grasp_trials.py's: show them, run nothing
+        return subprocess.run([sys.executable, str(REPO / "scripts" / "grasp_trials.py"), "--help"]).returncode
     print(EXPLANATION, flush=True)
-    args = DEMO_ARGS + list(sys.argv[1:] if argv is None else argv)
+    args = DEMO_ARGS + extra
     print("running: python scripts/grasp_trials.py " + " ".join(args), flush=True)
     start = time.perf_counter()
     # the trials script is a front end of its own: run it as one, with this interpreter

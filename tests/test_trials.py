@@ -472,3 +472,9 @@ def test_the_paper_table_quotes_every_option_that_shaped_its_rows():
     assert command(argv) == ("python scripts/grasp_trials.py --paper --network-rgb --planner "
                              "ray_approach_max_deg=30 --seed 7")
     assert command(["--paper", "--depth", "a b"]) == "python scripts/grasp_trials.py --paper --depth 'a b'"
+
+
+def test_demo_help_shows_the_trials_options_and_runs_nothing(capfd):
+    assert load_script("demo").main(["--help"]) == 0
+    out = capfd.readouterr().out
+    assert "--guarded-approach" in out and "demo finished" not in out and "TransCG-Sim demo" not in out
