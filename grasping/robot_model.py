@@ -136,7 +136,7 @@ def ik_solutions(T_base_flange: np.ndarray, model: str = "ur5e") -> np.ndarray:
 
 def ik_solutions_many(T_base_flange: np.ndarray, model: str = "ur5e") -> list[np.ndarray]:
     """:func:`ik_solutions` of each of (n, 4, 4) poses: n arrays (k_i, 6), in one pass of array
-    arithmetic over the poses (a Cartesian move's waypoints: 7x faster than one call per pose).
+    arithmetic over the poses (a Cartesian move's waypoints: 5x faster than one call per pose).
 
     The values are :func:`ik_solutions`' bit for bit: every step is an elementwise ufunc or a
     stacked 4x4 matmul (one BLAS product per pose), except the square of ``|p13|``, which is taken
@@ -202,12 +202,12 @@ def _dh_many(theta: np.ndarray, d: float, a: float, alpha: float) -> np.ndarray:
 
 
 def _invert_poses(T: np.ndarray) -> np.ndarray:
-    """:func:`transcg.geometry.invert_pose` of each of (n, 4, 4) rigid poses, its values bit for bit
-    (the translation as one 3x3 product per pose, as it computes it)."""
-    Rt = T[:, :3, :3].transpose(0, 2, 1)
+    """:func:`transcg.geometry.invert_pose` of each of (n, 4, 4) rigid poses, its values bit for bit:
+    the translation is its expression per pose, on views of the same layout, so that numpy takes the
+    same product (BLAS or its own loop, which may round differently) on every CPU."""
     out = np.zeros_like(T)
-    out[:, :3, :3] = Rt
-    out[:, :3, 3] = [-(R @ t) for R, t in zip(Rt, T[:, :3, 3])]
+    out[:, :3, :3] = T[:, :3, :3].transpose(0, 2, 1)
+    out[:, :3, 3] = [-R.T @ t for R, t in zip(T[:, :3, :3], T[:, :3, 3])]
     out[:, 3, 3] = 1.0
     return out
 
