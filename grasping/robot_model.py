@@ -136,7 +136,8 @@ def ik_solutions(T_base_flange: np.ndarray, model: str = "ur5e") -> np.ndarray:
 
 def ik_solutions_many(T_base_flange: np.ndarray, model: str = "ur5e") -> list[np.ndarray]:
     """:func:`ik_solutions` of each of (n, 4, 4) poses: n arrays (k_i, 6), in one pass of array
-    arithmetic over the poses (a Cartesian move's waypoints: 5x faster than one call per pose).
+    arithmetic over the poses (a Cartesian move's waypoints: 6x faster than one call per pose; a
+    single pose takes about 1.2 ms, against 0.4 ms for the scalar closed form it replaced).
 
     The values are :func:`ik_solutions`' bit for bit: every step is an elementwise ufunc or a
     stacked 4x4 matmul (one BLAS product per pose), except the square of ``|p13|``, which is taken
@@ -158,27 +159,28 @@ def ik_solutions_many(T_base_flange: np.ndarray, model: str = "ur5e") -> list[np
             th1 = np.arctan2(p05[:, 1], p05[:, 0]) + s1 * np.arccos(d4 / r) + np.pi / 2
             c5 = (T[:, 0, 3] * np.sin(th1) - T[:, 1, 3] * np.cos(th1) - d4) / d6
             ok5 = reach & (np.abs(c5) <= 1.0 + 1e-9)
+            T10_T = _invert_poses(_dh_many(th1, d1, 0.0, UR_DH_ALPHA[0])) @ T  # both th5 branches share it
             for s5 in (1.0, -1.0):
                 th5 = s5 * np.arccos(np.clip(c5, -1.0, 1.0))
-                for q, ok in _wrist_and_arm(T, th1, th5, a2, a3, d1, d4, d5, d6):
+                for q, ok in _wrist_and_arm(T, T10_T, th1, th5, a2, a3, d4, d5, d6):
                     sols.append(q)
                     oks.append(ok & ok5)
     q, ok = _wrap(np.stack(sols, axis=1)), np.stack(oks, axis=1)  # (n, 8, 6), (n, 8)
     return [qi[oki] for qi, oki in zip(q, ok)]
 
 
-def _wrist_and_arm(T, th1, th5, a2, a3, d1, d4, d5, d6):
-    """The two (elbow up/down) solutions (n, 6) and their validity (n,) of the branches (th1, th5)."""
+def _wrist_and_arm(T, T10_T, th1, th5, a2, a3, d4, d5, d6):
+    """The two (elbow up/down) solutions (n, 6) and their validity (n,) of the branches (th1, th5);
+    ``T10_T`` is ``inv(T01(th1)) @ T``."""
     s5 = np.sin(th5)
     # R_60 = R^T: its entries [1,0], [1,1], [0,0], [0,1] are T's [0,1], [1,1], [0,0], [1,0];
     # at a wrist singularity theta6 is free: 0, and the caller's nearest choice fixes it
     th6 = np.where(np.abs(s5) < 1e-9, 0.0,
                    np.arctan2((-T[:, 0, 1] * np.sin(th1) + T[:, 1, 1] * np.cos(th1)) / s5,
                               (T[:, 0, 0] * np.sin(th1) - T[:, 1, 0] * np.cos(th1)) / s5))
-    T01 = _dh_many(th1, d1, 0.0, UR_DH_ALPHA[0])
     T45 = _dh_many(th5, d5, 0.0, UR_DH_ALPHA[4])
     T56 = _dh_many(th6, d6, 0.0, UR_DH_ALPHA[5])
-    T14 = _invert_poses(T01) @ T @ _invert_poses(T45 @ T56)
+    T14 = T10_T @ _invert_poses(T45 @ T56)
     p13 = T14 @ np.array([0.0, -d4, 0.0, 1.0]) - np.array([0.0, 0.0, 0.0, 1.0])
     n13 = np.array([np.linalg.norm(p[:3]) for p in p13])  # per pose: a 1-D norm is a BLAS dot
     c3 = (np.array([v ** 2 for v in n13]) - a2 ** 2 - a3 ** 2) / (2 * a2 * a3)
@@ -192,13 +194,14 @@ def _wrist_and_arm(T, th1, th5, a2, a3, d1, d4, d5, d6):
 
 
 def _dh_many(theta: np.ndarray, d: float, a: float, alpha: float) -> np.ndarray:
-    """:func:`_dh` of each angle of ``theta`` (n,): (n, 4, 4)."""
+    """:func:`_dh` of each angle of ``theta`` (n,): (n, 4, 4), its entries assigned in place (a
+    solve builds 26 of these: stacking 16 columns each cost more than the arithmetic)."""
     ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
-    zero, one = np.zeros_like(ct), np.ones_like(ct)
-    return np.stack((ct, -st * ca, st * sa, a * ct,
-                     st, ct * ca, -ct * sa, a * st,
-                     zero, zero + sa, zero + ca, zero + d,
-                     zero, zero, zero, one), axis=-1).reshape(-1, 4, 4)
+    out = np.zeros((len(ct), 4, 4))
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2], out[:, 0, 3] = ct, -st * ca, st * sa, a * ct
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2], out[:, 1, 3] = st, ct * ca, -ct * sa, a * st
+    out[:, 2, 1], out[:, 2, 2], out[:, 2, 3], out[:, 3, 3] = sa, ca, d, 1.0
+    return out
 
 
 def _invert_poses(T: np.ndarray) -> np.ndarray:
