@@ -458,3 +458,38 @@ def test_a_box_at_rest_sleeps_in_place_and_wakes_when_pushed(sleep):
     assert rig.arm.move_linear(base_world @ _pose(R_DOWN, [0, -0.08, 0.03]), 0.2, 0.5).completed
     rig.arm.move_linear(base_world @ _pose(R_DOWN, [0, 0.02, 0.03]), 0.05, 0.5)
     assert world.object_pose(5)[1, 3] - before[1, 3] > 0.01  # pushed along +y
+
+
+def test_a_cell_compiled_again_with_moved_objects_is_the_cached_model_reposed():
+    """The robot world compiles a cell once per set of bodies (``_compiled_model``): a world of the
+    same objects elsewhere is the cached model with the poses written in and its constants derived
+    again, bit for bit a fresh compile's, and it steps the same; another set of bodies compiles."""
+    import mujoco
+
+    from sim.physics import mujoco_robot
+    from sim.physics.mujoco_robot import MujocoRobotWorld
+
+    config = RobotWorldConfig(engine="mujoco")
+    box, glass = box_object(), glass_object()
+    first = [(5, box, _pose(np.eye(3), [0.0, 0.0, 0.0])), (6, glass, _pose(np.eye(3), [0.1, 0.05, 0.0]))]
+    c, s = np.cos(0.7), np.sin(0.7)
+    moved = [(5, box, _pose([[c, -s, 0], [s, c, 0], [0, 0, 1]], [0.03, -0.02, 0.0])),
+             (6, glass, _pose(np.eye(3), [0.12, 0.09, 0.0]))]
+    MujocoRobotWorld(config, first)
+    mujoco_robot._LAST_COMPILED.clear()
+    fresh = MujocoRobotWorld(config, moved)  # compiled, and cached
+    MujocoRobotWorld(config, first)  # the cache at the first poses again
+    reused = MujocoRobotWorld(config, moved)
+    assert mujoco_robot._LAST_COMPILED[0][1] is not reused.model
+    arrays = [n for n in dir(fresh.model) if isinstance(getattr(fresh.model, n), np.ndarray)]
+    assert len(arrays) > 100
+    differ = [n for n in arrays if not np.array_equal(getattr(fresh.model, n), getattr(reused.model, n), equal_nan=True)]
+    assert differ == []
+    for world in (fresh, reused):
+        world.set_gripper_target(0.8, 0.5)  # a run-time change of the model stays in its copy
+        world.step(300)
+    assert np.array_equal(fresh.data.qpos, reused.data.qpos)
+    assert mujoco_robot._LAST_COMPILED[0][1].actuator_forcerange[reused._grip_act][1] == 1.0
+    other = MujocoRobotWorld(config, moved[:1])
+    assert other.model.nbody == fresh.model.nbody - 1
+    assert mujoco.mj_name2id(other.model, mujoco.mjtObj.mjOBJ_BODY, "obj6") == -1

@@ -11,11 +11,12 @@ conaffinity 3).
 
 from __future__ import annotations
 
+import copy
 import os
 
 import numpy as np
 
-from sim.physics.mujoco_objects import add_object, add_table, apply_contact_settings, body_pose
+from sim.physics.mujoco_objects import add_object, add_table, apply_contact_settings, body_pose, pose_to_pos_quat
 from sim.physics.robot_config import (FINGER_CLOSED_RAD, GRIPPER_MOUNT_YAW_RAD,
                                       RobotWorldConfig, T_tool0_tcp)
 
@@ -65,8 +66,7 @@ class MujocoRobotWorld:
         import mujoco
 
         self.config = config
-        spec = self._build_spec(config, objects)
-        self.model = spec.compile()
+        self.model = _compiled_model(config, objects, self._build_spec)
         if config.sleep_at_rest:  # the robot's tree is never allowed to sleep (its sleep policy)
             self.model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
         self.data = mujoco.MjData(self.model)
@@ -310,6 +310,57 @@ class MujocoRobotWorld:
     def is_gripper_body(self, link_name: str) -> bool:
         """Whether a robot link belongs to the gripper (a ``g_``-prefixed link)."""
         return link_name.startswith(GRIPPER_PREFIX)
+
+
+#: The last compiled cell, ``(key, model)``: the trials rebuild the world after every attempt, and
+#: after most (the failed ones) its bodies are the same, only posed elsewhere.
+_LAST_COMPILED: list = []
+
+
+def _cell_key(config: RobotWorldConfig, objects) -> tuple:
+    """What a compiled cell depends on besides the objects' poses. The specs themselves are
+    kept alive with the cached model (see :func:`_compiled_model`), so their ``id`` stays theirs."""
+    return (config, tuple((int(i), id(spec), float(spec.mass_kg), friction_of(spec)) for i, spec, _ in objects))
+
+
+def _compiled_model(config: RobotWorldConfig, objects, build_spec):
+    """The compiled ``MjModel`` of the cell with ``objects`` at their poses: a copy of the last one
+    compiled when only the poses differ (0.01 s against 0.13-0.25 s to build and compile).
+
+    Why it is the same model: a free body's pose enters a compiled model only as its ``body_pos``,
+    ``body_quat``, ``qpos0`` and ``qpos_spring``, and through the constants ``mj_setConst``
+    derives at ``qpos0`` (``body_invweight0`` and the like, the compiler's last step); every array
+    equals a fresh compile's bit for bit (tests/test_robot.py). Only ``stat.meansize``, a drawing
+    scale, may differ in the last bit. The cached model is never handed out, so what a world
+    changes at run time (the gripper's force range, a removed object's contacts) stays in its copy.
+    """
+    import mujoco
+
+    objects = list(objects)
+    key = _cell_key(config, objects)
+    if _LAST_COMPILED and _LAST_COMPILED[0][0] == key:
+        model = copy.copy(_LAST_COMPILED[0][1])
+        _pose_free_bodies(model, objects)
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+        return model
+    model = build_spec(config, objects).compile()
+    _LAST_COMPILED[:] = [(key, copy.copy(model), [spec for _, spec, _ in objects])]
+    return model
+
+
+def _pose_free_bodies(model, objects) -> None:
+    """Write each object's world pose where the compiler puts a free body's initial pose."""
+    import mujoco
+
+    for object_id, _, T in objects:
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{int(object_id)}")
+        pos, quat = pose_to_pos_quat(T)
+        model.body_pos[body], model.body_quat[body] = pos, quat
+        if model.body_jntadr[body] < 0:  # welded: no joint carries its pose
+            continue
+        adr = model.jnt_qposadr[model.body_jntadr[body]]
+        for qpos in (model.qpos0, model.qpos_spring):
+            qpos[adr:adr + 3], qpos[adr + 3:adr + 7] = pos, quat
 
 
 def _rot_z4(a: float) -> np.ndarray:
