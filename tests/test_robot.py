@@ -493,3 +493,6 @@ def test_a_cell_compiled_again_with_moved_objects_is_the_cached_model_reposed():
     other = MujocoRobotWorld(config, moved[:1])
     assert other.model.nbody == fresh.model.nbody - 1
     assert mujoco.mj_name2id(other.model, mujoco.mjtObj.mjOBJ_BODY, "obj6") == -1
+    body = mujoco.mj_name2id(other.model, mujoco.mjtObj.mjOBJ_BODY, "obj5")
+    heavier = MujocoRobotWorld(config, [(5, box_object(density_kg_m3=2000.0), moved[0][2])])
+    assert heavier.model.body_mass[body] == pytest.approx(4 * other.model.body_mass[body])
