@@ -312,8 +312,8 @@ class MujocoRobotWorld:
         return link_name.startswith(GRIPPER_PREFIX)
 
 
-#: The last compiled cell, ``(key, model)``: the trials rebuild the world after every attempt, and
-#: after most (the failed ones) its bodies are the same, only posed elsewhere.
+#: The last compiled cell, ``[(key, model, specs)]``: the trials rebuild the world after every
+#: attempt, and after most (the failed ones) its bodies are the same, only posed elsewhere.
 _LAST_COMPILED: list = []
 
 
