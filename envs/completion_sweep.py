@@ -34,7 +34,7 @@ from envs.backends import SIM_IMAGE_SIZE
 from envs.processes import in_processes
 from envs.run_trials import TrialsOptions, make_trials_backend
 from grasping.degraded import DegradedConfig
-from grasping.depth_sources import spec_uses_ground_truth, spec_uses_rgb, spec_uses_sensor
+from grasping.depth_sources import spec_uses_ground_truth, spec_uses_sensor
 from grasping.pipeline import GraspPipeline, MissingWeightsError, check_planner_options
 from grasping.trials import ExperimentRecord, TrialConfig, experiment_from_dict, run_experiment, total
 from transcg.io import atomic_write_json
@@ -149,7 +149,7 @@ def point_options(point: SweepPoint, config: SweepConfig) -> TrialsOptions:
     return TrialsOptions(experiments=config.max_experiments, num_objects=config.num_objects, seed=config.seed,
                          depths=(point.spec,), engine=config.engine, camera=camera, quality=config.quality,
                          image_size=tuple(config.image_size), dfnet_weights=config.dfnet_weights,
-                         skip_rgb=not spec_uses_rgb(point.spec), planner=dict(config.planner),
+                         planner=dict(config.planner),
                          guarded_retry_m=config.guarded_retry_m,
                          network_rgb=False)  # every pixel, as the sweep's points so far (a resume mixes no two)
 

@@ -31,8 +31,8 @@ def test_the_default_ladder_meets_the_goals():
     # ground-truth sources: ideal camera, no RGB; raw: the D435, no RGB; DFNet: both
     cheap, raw, dfnet = (point_options(SweepPoint(k, 0.0, s), SweepConfig())
                          for k, s in (("bias", "degraded:bias=0.02"), ("reference", "raw"), ("reference", "dfnet")))
-    assert (cheap.camera, cheap.skip_rgb, raw.camera, raw.skip_rgb, dfnet.camera, dfnet.skip_rgb) == (
-        "ideal", True, "d435", True, "d435", False)
+    assert (cheap.camera, cheap.renders_rgb(), raw.camera, raw.renders_rgb(), dfnet.camera, dfnet.renders_rgb()) == (
+        "ideal", False, "d435", False, "d435", True)
     with pytest.raises(ValueError, match="references"):
         SweepConfig(references=("gt",))
 
