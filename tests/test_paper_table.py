@@ -128,9 +128,13 @@ def test_frozen_heap_hides_the_set_up_and_still_collects_what_the_loop_makes():
     with frozen_heap():
         assert before() is None and gc.get_freeze_count() > 0
         frozen = gc.get_freeze_count()
-        with frozen_heap():  # nested: nothing changes
-            assert gc.get_freeze_count() == frozen
-        assert gc.get_freeze_count() == frozen
+        # Frozen objects still die by reference count, so the count may only fall; a nested
+        # block that froze again would add the 1,000 tracked lists made here.
+        made_since = [[] for _ in range(1000)]
+        with frozen_heap():  # nested: neither freezes again nor thaws on leaving
+            assert 0 < gc.get_freeze_count() <= frozen
+        assert 0 < gc.get_freeze_count() <= frozen
+        del made_since
         made = cycle()
         gc.collect()
         assert made() is None  # a cycle made inside the block is not frozen
