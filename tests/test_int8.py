@@ -336,6 +336,23 @@ def test_a_variant_runs_its_backbone_in_int8_close_to_fp32(tiny_variant, one_tor
 
 
 @requires_int8
+def test_a_height_input_variant_is_calibrated_on_the_heights_its_backbone_reads(tiny, one_torch_thread):
+    from transcg.gated_dfnet import GatedHeightConfig, GatedHeightDFNet
+
+    net = GatedHeightDFNet(GatedHeightConfig(hidden=16, num_layers=2, growth=4, backbone_input="height"))
+    net.load_backbone(tiny)
+    net.eval()
+    heights = []
+    for rgb, depth in TINY_FRAMES:
+        frame = net.table_frame(depth, None, None)
+        assert frame[1].all()  # the synthetic table is found
+        heights.append((rgb, net.backbone_input(depth, frame)))
+    scales = int8.calibrate(net, TINY_FRAMES).scales
+    assert scales == int8.calibrate(net.backbone, heights).scales
+    assert scales != int8.calibrate(net.backbone, TINY_FRAMES).scales
+
+
+@requires_int8
 def test_auto_gives_a_variant_int8_only_for_a_calibration_that_passed(tiny_variant, tmp_path, monkeypatch):
     from transcg.weights_io import save_weights
 

@@ -513,6 +513,43 @@ def test_a_failed_plane_fit_falls_back_to_the_sensor_depth_without_nan():
     assert torch.isfinite(parts["depth"]).all()
 
 
+def test_height_input_gives_the_backbone_each_reading_above_the_table():
+    """A 5 cm box on the tilted table: the backbone reads offset + 0 on the table, offset + 5 cm on
+    the box, 0 in the holes, and 0 everywhere in a frame whose plane fit failed; the depth input
+    is the raw depth itself."""
+    from transcg.gated_dfnet import HEIGHT_INPUT_OFFSET_M
+
+    depth, intr, normal, rays = _table_scene()
+    box = (slice(10, 20), slice(20, 30))
+    depth[:, box[0], box[1]] = ((0.6 - 0.05) / (normal[:, None, None] * rays).sum(0))[box]
+    depth[:, 12, 21] = 0.0  # a hole on the box
+    net = GatedHeightDFNet(GatedHeightConfig(**SMALL, backbone_input="height"))
+    seen = {}
+
+    def backbone(rgb, d):  # records what the backbone reads
+        seen["d"] = d[:, 0]
+        return torch.zeros(len(d), 2, *d.shape[-2:])
+
+    net.backbone._forward_padded = backbone
+    plane = (torch.cat([normal, torch.tensor([0.6])]).expand(2, 4), torch.tensor([True, False]))
+    with torch.no_grad():
+        net(torch.rand(2, 3, 48, 64), depth, intr, plane=plane)
+    got, hole = seen["d"], depth == 0
+    expected = torch.full_like(depth[0], HEIGHT_INPUT_OFFSET_M)
+    expected[box] += 0.05
+    expected[hole[0]] = 0.0
+    torch.testing.assert_close(got[0], expected, atol=1e-5, rtol=0)
+    assert (got[1] == 0).all()  # no plane, no height
+    plain = GatedHeightDFNet(GatedHeightConfig(**SMALL))
+    torch.testing.assert_close(plain.backbone_input(depth, None), depth, atol=0, rtol=0)
+    assert "backbone_input" not in plain.settings.to_dict()  # earlier weights' configs unchanged
+    assert GatedHeightConfig.from_dict(net.settings.to_dict()) == net.settings
+    with pytest.raises(ValueError, match="backbone_input"):
+        GatedHeightConfig(backbone_input="height", target="residual")
+    with pytest.raises(ValueError, match="backbone_input"):
+        GatedHeightConfig(backbone_input="disparity")
+
+
 def test_gated_weights_round_trip_through_load_dfnet_and_the_inference_path(tmp_path):
     from transcg.infer import DepthCompleter
 

@@ -344,6 +344,15 @@ def test_gated_height_variant_trains_resumes_and_loads(tiny_root, tmp_path):
     assert [r["epoch"] for r in read_log(tmp_path / "v")] == [0, 1]
     with pytest.raises(ValueError, match="target"):
         _config(tiny_root, tmp_path / "x", variant={"target": "disparity"})
+    # the same network reading heights starts from every layer of these weights, its head included
+    start = load_dfnet(tmp_path / "v" / "last.safetensors").state_dict()
+    train(dataclasses.replace(config, out_dir=str(tmp_path / "h"), epochs=1, lr=1e-12, max_steps_per_epoch=1,
+                              init_weights=str(tmp_path / "v" / "last.safetensors"),
+                              variant={"target": "height", "h_max_m": 0.2, "backbone_input": "height"}))
+    heights = load_dfnet(tmp_path / "h" / "last.safetensors")
+    assert heights.settings.backbone_input == "height"
+    for key in ("backbone.stem.0.weight", "backbone.head.1.weight", "backbone.head.1.bias"):
+        torch.testing.assert_close(heights.state_dict()[key], start[key], atol=1e-6, rtol=0)
 
 
 def test_dfnet_weights_start_a_variant_run(tiny_root, tmp_path):

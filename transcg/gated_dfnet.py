@@ -34,11 +34,17 @@ from torch import nn
 from transcg.config_dict import config_from_dict
 from transcg.geometry import D435
 from transcg.model import DFNET_STRIDE, DFNet, fill_missing_depth
-from transcg.table_plane import PlaneFitConfig, depth_from_height, fit_table_plane, pixel_rays
+from transcg.table_plane import PlaneFitConfig, depth_from_height, fit_table_plane, height_from_depth, pixel_rays
 
 #: What the backbone's first channel predicts: "height" above the table plane (bounded), a
 #: "residual" correction added to ``base``, or the "depth" itself.
 TARGETS = ("height", "residual", "depth")
+#: What the backbone reads in DFNet's depth channel: the raw "depth" (the paper's), or the raw
+#: depth's "height" above the fitted table plane, the target's own frame (``target="height"`` only).
+BACKBONE_INPUTS = ("depth", "height")
+#: A height input is shifted by this much (and clipped to [1 mm − offset, h_max_m]) so that a valid
+#: reading is > 0 and 0 still means "no reading", as in DFNet's depth channel.
+HEIGHT_INPUT_OFFSET_M = 0.1
 #: The model name in the weights' config (:func:`transcg.weights_io.save_weights`).
 MODEL_NAME = "GatedHeightDFNet"
 #: The inference path a variant gets where DFNet's would be bf16, Winograd or fp32
@@ -65,6 +71,10 @@ class GatedHeightConfig:
         gate_cutoff: a gate below this is 0 (the sensor's depth exactly): a soft gate of a few
             percent off the glass blends centimetres of the prediction into every pixel.
         default_intrinsics: (fx/W, fy/H, cx/W, cy/H) for callers that pass no intrinsics.
+        backbone_input: one of :data:`BACKBONE_INPUTS`. ``"height"`` gives the backbone the raw
+            depth as height above the table (see :meth:`GatedHeightDFNet.backbone_input`), so that
+            input and target share a frame that hardly moves with the camera; a missing reading,
+            or every pixel of a frame whose plane fit failed, stays 0.
     """
 
     hidden: int = 64
@@ -76,10 +86,16 @@ class GatedHeightConfig:
     gate_bias: float = -3.0
     gate_cutoff: float = 0.0
     default_intrinsics: tuple[float, float, float, float] = D435_NORMALISED
+    backbone_input: str = "depth"
 
     def __post_init__(self):
         if self.target not in TARGETS:
             raise ValueError(f"GatedHeightConfig.target must be one of {TARGETS}, got {self.target!r}")
+        if self.backbone_input not in BACKBONE_INPUTS:
+            raise ValueError(f"GatedHeightConfig.backbone_input must be one of {BACKBONE_INPUTS}, "
+                             f"got {self.backbone_input!r}")
+        if self.backbone_input == "height" and self.target != "height":
+            raise ValueError("GatedHeightConfig.backbone_input='height' needs target='height' (the plane it uses)")
         if not self.h_max_m > 0:
             raise ValueError(f"GatedHeightConfig.h_max_m must be > 0 m, got {self.h_max_m}")
         if not 0.0 <= self.gate_cutoff < 1.0:
@@ -96,7 +112,10 @@ class GatedHeightConfig:
         return 1 + int(self.gate)
 
     def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        d = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        if self.backbone_input == "depth":  # so that the configs of earlier weights stay as they were
+            del d["backbone_input"]
+        return d
 
     @classmethod
     def from_dict(cls, values: dict, where: str = "GatedHeightConfig") -> "GatedHeightConfig":
@@ -166,9 +185,10 @@ class GatedHeightDFNet(nn.Module):
         if rgb.dim() != 4 or rgb.shape[1] != 3 or depth.dim() != 3 or rgb.shape[-2:] != depth.shape[-2:]:
             raise ValueError(f"GatedHeightDFNet expects rgb (B,3,H,W) and depth (B,H,W) of the same size; "
                              f"got rgb {tuple(rgb.shape)}, depth {tuple(depth.shape)}")
-        raw = self._backbone(rgb, depth[:, None])
         base = fill_missing_depth(depth[:, None].float())[:, 0]
-        parts = self._prediction(raw[:, 0].float(), base, depth, intrinsics, plane)
+        frame = self.table_frame(depth, intrinsics, plane) if self.settings.target == "height" else None
+        raw = self._backbone(rgb, self.backbone_input(depth, frame)[:, None])
+        parts = self._prediction(raw[:, 0].float(), base, frame)
         logit = raw[:, 1].float() if self.settings.gate else None
         if logit is None:
             out = parts["prediction"]
@@ -190,7 +210,28 @@ class GatedHeightDFNet(nn.Module):
             depth = F.pad(depth, (0, pad_w, 0, pad_h), mode="replicate")
         return self.backbone._forward_padded(rgb, depth.to(rgb.dtype))[:, :, :height, :width]
 
-    def _prediction(self, value, base, depth, intrinsics, plane) -> dict:
+    def table_frame(self, depth: torch.Tensor, intrinsics, plane) -> tuple:
+        """``(planes (B, 4), ok (B,) bool, rays (B, 3, H, W))`` float32: the given or fitted table
+        planes of the raw depth (B, H, W) metres and the pixels' rays."""
+        intrinsics = self._intrinsics(intrinsics, depth)
+        planes, ok = plane if plane is not None else self.fit_planes(depth, intrinsics)
+        like = depth.float()
+        rays = pixel_rays(*intrinsics.T, depth.shape[-2], depth.shape[-1], like)
+        return planes.to(like), ok.to(depth.device).bool(), rays
+
+    def backbone_input(self, depth: torch.Tensor, frame: tuple | None) -> torch.Tensor:
+        """What the backbone reads as its depth (B, H, W): the raw depth itself, or (``backbone_input
+        ="height"``) each reading's height above the table plus :data:`HEIGHT_INPUT_OFFSET_M`,
+        clipped to (0, h_max_m + offset], 0 where there is no reading or no plane."""
+        if self.settings.backbone_input == "depth":
+            return depth
+        planes, ok, rays = frame
+        offset = HEIGHT_INPUT_OFFSET_M
+        height = height_from_depth(depth.float(), planes, rays).clamp(1e-3 - offset, self.settings.h_max_m)
+        keep = (depth > 0) & ok[:, None, None]
+        return torch.where(keep, height + offset, torch.zeros_like(height)).to(depth.dtype)
+
+    def _prediction(self, value, base, frame) -> dict:
         """The first channel as depth (B, H, W) metres, per ``target``, with its fallbacks."""
         target = self.settings.target
         none = {"height": None, "plane_ok": None, "fallback": torch.zeros_like(base, dtype=torch.bool)}
@@ -198,10 +239,7 @@ class GatedHeightDFNet(nn.Module):
             return {"prediction": base + value, **none}
         if target == "depth":
             return {"prediction": value, **none}
-        intrinsics = self._intrinsics(intrinsics, depth)
-        planes, ok = plane if plane is not None else self.fit_planes(depth, intrinsics)
-        planes, ok = planes.to(base), ok.to(base.device).bool()
-        rays = pixel_rays(*intrinsics.T, depth.shape[-2], depth.shape[-1], base)
+        planes, ok, rays = frame
         height = torch.sigmoid(value) * self.settings.h_max_m
         from_height, valid = depth_from_height(height, planes, rays)
         valid = valid & ok[:, None, None]

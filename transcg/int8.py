@@ -289,13 +289,17 @@ def calibrate(model: DFNet, frames, config: Int8Config = Int8Config(), info: dic
     [0,1], depth (1,H,W) or (1,1,H,W) metres) at sides that are multiples of 16 (320×240 for the
     working size); a handful of representative frames is enough (the script uses 16). A
     ``GatedHeightDFNet`` is calibrated on its backbone (:func:`quantised_part`)."""
+    variant = model if isinstance(model, GatedHeightDFNet) else None
     model = quantised_part(model)
     prepared = prepare(model, config)
     count = 0
     with torch.inference_mode(), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for rgb, depth in frames:
-            prepared(rgb.float(), depth.float().reshape(depth.shape[0], 1, *depth.shape[-2:]))
+            depth = depth.float().reshape(depth.shape[0], *depth.shape[-2:])
+            if variant is not None and variant.settings.backbone_input == "height":  # what its backbone reads
+                depth = variant.backbone_input(depth, variant.table_frame(depth, None, None))
+            prepared(rgb.float(), depth[:, None])
             count += 1
     if not count:
         raise ValueError("calibrate needs at least one frame")

@@ -317,18 +317,27 @@ def _initial_model(config: TrainConfig) -> torch.nn.Module:
 
 def _initial_variant(config: TrainConfig) -> GatedHeightDFNet:
     """The variant of ``config.variant``: new, or its backbone from DFNet ``init_weights``, or those
-    weights themselves when they are the same variant's."""
+    weights themselves when they are the same variant's (or differ only in ``backbone_input``)."""
     wanted = GatedHeightDFNet(config.variant_config())
     if config.init_weights is None:
         return wanted
     start = load_dfnet(config.init_weights)
     if isinstance(start, GatedHeightDFNet):
+        if start.config != wanted.config and _without_input(start.config) == _without_input(wanted.config):
+            # the same network reading another input (a height instead of the depth): every layer
+            # is a start, the first ones have to learn the new input's range
+            wanted.load_state_dict(start.state_dict())
+            return wanted.train()
         if start.config != wanted.config:
             raise ValueError(f"init_weights {config.init_weights} holds GatedHeightDFNet{start.config}, "
                              f"but TrainConfig.variant gives {wanted.config}")
         return start.train()
     wanted.load_backbone(start)
     return wanted.train()
+
+
+def _without_input(variant_config: dict) -> dict:
+    return {k: v for k, v in variant_config.items() if k != "backbone_input"}
 
 
 def follow_config_schedule(optimizer, scheduler, config: TrainConfig, epoch: int) -> None:
