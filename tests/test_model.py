@@ -514,10 +514,10 @@ def test_a_failed_plane_fit_falls_back_to_the_sensor_depth_without_nan():
 
 
 def test_height_input_gives_the_backbone_each_reading_above_the_table():
-    """A 5 cm box on the tilted table: the backbone reads offset + 0 on the table, offset + 5 cm on
-    the box, 0 in the holes, and 0 everywhere in a frame whose plane fit failed; the depth input
-    is the raw depth itself."""
-    from transcg.gated_dfnet import HEIGHT_INPUT_OFFSET_M
+    """A 5 cm box on the tilted table: the backbone reads a level camera's depth, the reference on
+    the table and 5 cm less on the box, 0 in the holes, and 0 everywhere in a frame whose plane fit
+    failed; the depth input is the raw depth itself."""
+    from transcg.gated_dfnet import HEIGHT_INPUT_REFERENCE_M
 
     depth, intr, normal, rays = _table_scene()
     box = (slice(10, 20), slice(20, 30))
@@ -535,8 +535,8 @@ def test_height_input_gives_the_backbone_each_reading_above_the_table():
     with torch.no_grad():
         net(torch.rand(2, 3, 48, 64), depth, intr, plane=plane)
     got, hole = seen["d"], depth == 0
-    expected = torch.full_like(depth[0], HEIGHT_INPUT_OFFSET_M)
-    expected[box] += 0.05
+    expected = torch.full_like(depth[0], HEIGHT_INPUT_REFERENCE_M)
+    expected[box] -= 0.05
     expected[hole[0]] = 0.0
     torch.testing.assert_close(got[0], expected, atol=1e-5, rtol=0)
     assert (got[1] == 0).all()  # no plane, no height

@@ -42,9 +42,11 @@ TARGETS = ("height", "residual", "depth")
 #: What the backbone reads in DFNet's depth channel: the raw "depth" (the paper's), or the raw
 #: depth's "height" above the fitted table plane, the target's own frame (``target="height"`` only).
 BACKBONE_INPUTS = ("depth", "height")
-#: A height input is shifted by this much (and clipped to [1 mm − offset, h_max_m]) so that a valid
-#: reading is > 0 and 0 still means "no reading", as in DFNet's depth channel.
-HEIGHT_INPUT_OFFSET_M = 0.1
+#: A height input reaches the backbone as the depth of that height below a level camera this far
+#: above the table (``reference − h``, h clipped to [−0.1 m, h_max_m]): the sign and the range
+#: (0.4–0.8 m) of the depths DFNet's weights were trained on, > 0 so that 0 still means "no reading".
+HEIGHT_INPUT_REFERENCE_M = 0.7
+HEIGHT_INPUT_FLOOR_M = -0.1
 #: The model name in the weights' config (:func:`transcg.weights_io.save_weights`).
 MODEL_NAME = "GatedHeightDFNet"
 #: The inference path a variant gets where DFNet's would be bf16, Winograd or fp32
@@ -72,9 +74,10 @@ class GatedHeightConfig:
             percent off the glass blends centimetres of the prediction into every pixel.
         default_intrinsics: (fx/W, fy/H, cx/W, cy/H) for callers that pass no intrinsics.
         backbone_input: one of :data:`BACKBONE_INPUTS`. ``"height"`` gives the backbone the raw
-            depth as height above the table (see :meth:`GatedHeightDFNet.backbone_input`), so that
-            input and target share a frame that hardly moves with the camera; a missing reading,
-            or every pixel of a frame whose plane fit failed, stays 0.
+            depth as height above the table, written as a level camera's depth
+            (:meth:`GatedHeightDFNet.backbone_input`), so that input and target share a frame that
+            hardly moves with the camera; a missing reading, or every pixel of a frame whose plane
+            fit failed, stays 0.
     """
 
     hidden: int = 64
@@ -220,16 +223,16 @@ class GatedHeightDFNet(nn.Module):
         return planes.to(like), ok.to(depth.device).bool(), rays
 
     def backbone_input(self, depth: torch.Tensor, frame: tuple | None) -> torch.Tensor:
-        """What the backbone reads as its depth (B, H, W): the raw depth itself, or (``backbone_input
-        ="height"``) each reading's height above the table plus :data:`HEIGHT_INPUT_OFFSET_M`,
-        clipped to (0, h_max_m + offset], 0 where there is no reading or no plane."""
+        """What the backbone reads as its depth (B, H, W) metres: the raw depth itself, or
+        (``backbone_input="height"``) each reading's height h above the table as the depth
+        ``HEIGHT_INPUT_REFERENCE_M − h`` of a level camera above it (h clipped to
+        [``HEIGHT_INPUT_FLOOR_M``, ``h_max_m``]), 0 where there is no reading or no plane."""
         if self.settings.backbone_input == "depth":
             return depth
         planes, ok, rays = frame
-        offset = HEIGHT_INPUT_OFFSET_M
-        height = height_from_depth(depth.float(), planes, rays).clamp(1e-3 - offset, self.settings.h_max_m)
+        height = height_from_depth(depth.float(), planes, rays).clamp(HEIGHT_INPUT_FLOOR_M, self.settings.h_max_m)
         keep = (depth > 0) & ok[:, None, None]
-        return torch.where(keep, height + offset, torch.zeros_like(height)).to(depth.dtype)
+        return torch.where(keep, HEIGHT_INPUT_REFERENCE_M - height, torch.zeros_like(height)).to(depth.dtype)
 
     def _prediction(self, value, base, frame) -> dict:
         """The first channel as depth (B, H, W) metres, per ``target``, with its fallbacks."""
