@@ -16,7 +16,8 @@ by more than ``--margin`` (1 cm), over the whole image and off the glass; and ph
 around it and of the rest. One row per weights file, the raw sensor's first; then the glass error
 by the truth's height above the table (the plane fitted to the ground truth;
 :class:`transcg.metrics.HeightBandErrors`): RMSE and median signed error per band, where a network
-that regresses to the mean height puts the tall glasses' shoulders behind the truth. The last line
+that regresses to the mean height puts the tall glasses' shoulders behind the truth; and the glass
+RMSE by the camera's tilt from the table's normal (:class:`transcg.metrics.TiltBandErrors`). The last line
 is JSON.
 """
 
@@ -29,9 +30,9 @@ import torch
 
 from transcg.cli import cli_errors
 from transcg.infer import FLIPS, combine_mirrored
-from transcg.metrics import HeightBandErrors, MetricAccumulator
+from transcg.metrics import HeightBandErrors, MetricAccumulator, TiltBandErrors
 from transcg.phantoms import REGIONS, phantom_counts
-from transcg.table_plane import fit_table_plane, height_from_depth, pixel_rays
+from transcg.table_plane import camera_tilt_deg, fit_table_plane, height_from_depth, pixel_rays
 from transcg.weights_io import load_dfnet
 from transcg.train import model_inputs
 from transcg.training_data import TransCGDataset
@@ -45,24 +46,27 @@ def _frames(args):
         frames += [ds[i] for i in range(len(ds))]
     frames = frames if args.max_samples is None else frames[:args.max_samples]
     for f in frames:
-        f["height_gt"] = _truth_heights(f)
+        f["height_gt"], tilt = _truth_geometry(f)
+        f["tilt_deg"] = torch.tensor(tilt)  # a tensor, as every field a predictor batches
     return frames
 
 
-def _truth_heights(frame) -> torch.Tensor:
-    """(H, W) metres above the table of each pixel's true point: the plane fitted to the ground
-    truth (the table fills most of a frame); NaN where the fit fails."""
+def _truth_geometry(frame) -> tuple[torch.Tensor, float]:
+    """(H, W) metres above the table of each pixel's true point, and the camera's tilt in degrees,
+    from the plane fitted to the ground truth (the table fills most of a frame); NaN where the fit
+    fails."""
     gt = frame["depth_gt"].double()
     fx, fy, cx, cy = (float(frame[k]) for k in ("fx", "fy", "cx", "cy"))
     plane = fit_table_plane(gt.numpy(), np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]))
     if not plane.ok:
-        return torch.full(gt.shape, float("nan"))
+        return torch.full(gt.shape, float("nan")), float("nan")
     rays = pixel_rays(fx, fy, cx, cy, *gt.shape, like=gt)
-    return height_from_depth(gt[None], torch.from_numpy(plane.as_array()).to(gt)[None], rays)[0]
+    heights = height_from_depth(gt[None], torch.from_numpy(plane.as_array()).to(gt)[None], rays)[0]
+    return heights, camera_tilt_deg(plane)
 
 
 def _score(predict, frames, margin: float) -> dict:
-    glass, whole, bands = MetricAccumulator(), MetricAccumulator(), HeightBandErrors()
+    glass, whole, bands, tilts = MetricAccumulator(), MetricAccumulator(), HeightBandErrors(), TiltBandErrors()
     worse, worse_off, counted, counted_off = 0, 0, 0, 0
     phantoms = {region: [0, 0] for region in REGIONS}
     for f in frames:
@@ -70,6 +74,7 @@ def _score(predict, frames, margin: float) -> dict:
         gt, raw, mask, valid = f["depth_gt"], f["depth"], f["depth_gt_mask"], f["zero_mask"]
         glass.update(pred[None], gt[None], f["initial_loss_mask"][None])
         bands.update(pred, gt, f["initial_loss_mask"], f["height_gt"])
+        tilts.update(pred, gt, f["initial_loss_mask"], float(f["tilt_deg"]))
         whole.update(pred[None], gt[None], valid[None])
         both = valid & (raw > 0)
         bad = both & ((pred - gt).abs() > (raw - gt).abs() + margin)
@@ -82,7 +87,7 @@ def _score(predict, frames, margin: float) -> dict:
     return {"glass_rmse": g["rmse"], "glass_mae": g["mae"], "whole_rmse": w["rmse"], "whole_mae": w["mae"],
             "worse_than_raw": worse / max(counted, 1), "worse_than_raw_off_glass": worse_off / max(counted_off, 1),
             **{f"phantoms_{region}": n / max(of, 1) for region, (n, of) in phantoms.items()},
-            "by_height": bands.compute(), "frames": len(frames)}
+            "by_height": bands.compute(), "by_tilt": tilts.compute(), "frames": len(frames)}
 
 
 def _predictor(path: Path, flip: str = "off"):
@@ -105,6 +110,15 @@ def _predictor(path: Path, flip: str = "off"):
         return combine_mirrored(once(batch, False), once(batch, True), flip)
 
     return predict
+
+
+def _print_tilts(rows: dict) -> None:
+    bands = next(iter(rows.values()))["by_tilt"]
+    heads = [f"{b['from_deg']:.0f}-{b['to_deg']:.0f} deg ({b['frames']})" for b in bands]
+    print("glass RMSE per image by the camera's tilt from the table's normal (frames), mean over the images")
+    print(f"{'depth':<48} " + " ".join(f"{h:>15}" for h in heads))
+    for name, r in rows.items():
+        print(f"{name[-48:]:<48} " + " ".join(f"{b['rmse']:>15.4f}" for b in r["by_tilt"]))
 
 
 def _print_bands(rows: dict) -> None:
@@ -148,6 +162,7 @@ def main(argv=None) -> None:
               f"{100 * r['worse_than_raw']:>8.2f}% {100 * r['worse_than_raw_off_glass']:>8.2f}% |          "
               + " ".join(f"{100 * r[f'phantoms_{region}']:>5.1f}%" for region in REGIONS))
     _print_bands(rows)
+    _print_tilts(rows)
     print(json.dumps({"data_root": args.data_root, "split": args.split, "rows": rows},
                      default=lambda v: float(v) if isinstance(v, np.floating) else str(v)))
 

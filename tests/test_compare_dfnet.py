@@ -29,15 +29,22 @@ def test_the_mirror_image_is_predicted_with_the_mirror_camera(tmp_path):
     torch.testing.assert_close(deeper(frame), torch.maximum(a, b))
 
 
-def test_truth_heights_are_measured_from_the_table_the_ground_truth_shows():
+def test_truth_heights_and_tilt_are_measured_from_the_table_the_ground_truth_shows():
     # a camera 0.6 m above a table, looking straight down, and a 5 cm tall box top in the middle
     h, w, f = 60, 80, 70.0
     depth = torch.full((h, w), 0.6, dtype=torch.float64)
     depth[20:40, 30:50] = 0.55
     frame = {"depth_gt": depth, "fx": torch.tensor(f), "fy": torch.tensor(f), "cx": torch.tensor(39.5),
              "cy": torch.tensor(29.5)}
-    height = load_script("compare_dfnet")._truth_heights(frame)
+    script = load_script("compare_dfnet")
+    height, tilt = script._truth_geometry(frame)
     torch.testing.assert_close(height[0, 0].item(), 0.0, atol=1e-6, rtol=0)
     torch.testing.assert_close(height[30, 40].item(), 0.05, atol=1e-6, rtol=0)
+    assert tilt < 0.01
+    # the same table seen 30 degrees off its normal: normal (0, sin 30°, cos 30°), 0.6 m away
+    y = (torch.arange(h, dtype=torch.float64)[:, None] - 29.5) / f
+    frame["depth_gt"] = (0.6 / (0.5 * y + 3 ** 0.5 / 2)).expand(h, w).clone()
+    assert abs(script._truth_geometry(frame)[1] - 30.0) < 0.01
     frame["depth_gt"] = torch.zeros(h, w, dtype=torch.float64)  # nothing to fit: no heights, not zeros
-    assert torch.isnan(load_script("compare_dfnet")._truth_heights(frame)).all()
+    height, tilt = script._truth_geometry(frame)
+    assert torch.isnan(height).all() and tilt != tilt

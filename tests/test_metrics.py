@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from transcg.metrics import METRIC_NAMES, HeightBandErrors, MetricAccumulator, compute_metrics, per_image_metrics
+from transcg.metrics import (METRIC_NAMES, HeightBandErrors, MetricAccumulator, TiltBandErrors, compute_metrics,
+                             per_image_metrics)
 
 GT = np.array([[1.0, 2.0], [0.5, 0.0]])
 PRED = np.array([[1.08, 1.8], [0.0, 1.0]])  # last pixel: gt 0 -> never evaluated
@@ -106,3 +107,23 @@ def test_height_bands_pool_signed_errors_by_the_truths_height():
         bands.update(pred, gt, mask[:1], height)
     with pytest.raises(ValueError, match="increasing"):
         HeightBandErrors(edges_m=(0.1, 0.0))
+
+
+def test_tilt_bands_average_each_images_glass_rmse_by_its_cameras_tilt():
+    gt = np.full((2, 3), 0.7)
+    mask = np.array([[True, True, False], [False, False, False]])
+    tilts = TiltBandErrors(edges_deg=(0.0, 20.0, 45.0, 90.0))
+    tilts.update(gt + 0.03, gt, mask, 5.0)           # RMSE 0.03, from above
+    tilts.update(gt + np.array([[0.01, -0.01, 9.0], [9.0, 9.0, 9.0]]), gt, mask, 12.0)  # 0.01: off-glass errors ignored
+    tilts.update(gt + 0.2, gt, mask, 70.0)           # from the side
+    tilts.update(gt + 0.5, gt, mask, 90.0)           # the last edge belongs to the last band
+    tilts.update(gt + 1.0, gt, np.zeros_like(mask), 30.0)  # no glass: left out
+    tilts.update(gt + 1.0, gt, mask, float("nan"))   # no plane: left out
+    above, middle, side = tilts.compute()
+    assert above["frames"] == 2 and above["rmse"] == pytest.approx(0.02)
+    assert middle["frames"] == 0 and np.isnan(middle["rmse"])
+    assert side["frames"] == 2 and side["rmse"] == pytest.approx(0.35)
+    with pytest.raises(ValueError, match="one \\(H, W\\) image"):
+        tilts.update(gt[None], gt[None], mask[None], 10.0)
+    with pytest.raises(ValueError, match="increasing"):
+        TiltBandErrors(edges_deg=(0.0, 0.0))

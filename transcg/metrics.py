@@ -157,3 +157,43 @@ class HeightBandErrors:
                  "median_error": float(np.median(e)) if len(e) else nan,
                  "share_behind": float(np.mean(e > self.far_m)) if len(e) else nan}
                 for lo, hi, e in zip(self.edges[:-1], self.edges[1:], pooled)]
+
+
+TILT_BANDS_DEG = (0.0, 10.0, 20.0, 30.0, 45.0, 60.0, 90.0)
+
+
+class TiltBandErrors:
+    """Glass RMSE per image, averaged over the images whose camera tilt (degrees between the optical
+    axis and the table's normal, :func:`transcg.table_plane.camera_tilt_deg`) falls in each band:
+    the error of a completion that sees the glass from above differs from its error from the side.
+
+    >>> tilts = TiltBandErrors(); tilts.update(pred, gt, mask, tilt_deg); tilts.compute()
+    """
+
+    def __init__(self, edges_deg=TILT_BANDS_DEG):
+        edges = np.asarray(edges_deg, dtype=np.float64)
+        if edges.ndim != 1 or len(edges) < 2 or not np.all(np.diff(edges) > 0):
+            raise ValueError(f"edges_deg must be increasing band edges in degrees, got {edges_deg}")
+        self.edges = edges
+        self._rmse: list[list[float]] = [[] for _ in range(len(edges) - 1)]
+
+    def update(self, pred, gt, mask, tilt_deg: float) -> None:
+        """Add one image: depths ``pred``, ``gt`` (H, W) metres, ``mask`` (H, W) bool (the glass) and
+        its camera's tilt in degrees. An image without a glass pixel of valid truth, or with a
+        non-finite tilt (the plane fit failed), is left out."""
+        pred, gt = (_as_tensor(v, torch.float64).numpy() for v in (pred, gt))
+        mask = _as_tensor(mask).bool().numpy()
+        if not (pred.shape == gt.shape == mask.shape) or pred.ndim != 2:
+            raise ValueError(f"pred {pred.shape}, gt {gt.shape} and mask {mask.shape} must be one (H, W) image")
+        keep = mask & (gt > 0)
+        if not keep.any() or not np.isfinite(tilt_deg):
+            return
+        band = int(np.clip(np.searchsorted(self.edges, tilt_deg, side="right") - 1, 0, len(self._rmse) - 1))
+        self._rmse[band].append(float(np.sqrt(np.mean((pred - gt)[keep] ** 2))))
+
+    def compute(self) -> list[dict]:
+        """One dict per band: ``from_deg``, ``to_deg``, ``frames`` and ``rmse`` (the mean of the
+        images' glass RMSE; NaN for an empty band)."""
+        return [{"from_deg": float(lo), "to_deg": float(hi), "frames": len(r),
+                 "rmse": float(np.mean(r)) if r else float("nan")}
+                for lo, hi, r in zip(self.edges[:-1], self.edges[1:], self._rmse)]

@@ -83,6 +83,13 @@ class TablePlane:
         return np.array([*self.normal, self.distance_m], dtype=np.float32)
 
 
+def camera_tilt_deg(plane: TablePlane) -> float:
+    """Degrees between the camera's optical axis and the table's normal: 0 looking straight down on
+    the table, 90 looking along it. The completion's glass error grows with it (docs/dfnet.md)."""
+    normal = np.asarray(plane.normal, dtype=np.float64)
+    return float(np.degrees(np.arccos(min(1.0, abs(normal[2]) / np.linalg.norm(normal)))))
+
+
 def fit_table_plane(depth_m: np.ndarray, K: np.ndarray, config: PlaneFitConfig = PlaneFitConfig()) -> TablePlane:
     """The dominant camera-facing plane of an (H, W) raw depth map (metres, 0 = missing), by RANSAC.
 
