@@ -353,6 +353,11 @@ def test_gated_height_variant_trains_resumes_and_loads(tiny_root, tmp_path):
     assert heights.settings.backbone_input == "height"
     for key in ("backbone.stem.0.weight", "backbone.head.1.weight", "backbone.head.1.bias"):
         torch.testing.assert_close(heights.state_dict()[key], start[key], atol=1e-6, rtol=0)
+    # another variant's weights (another height bound) are refused, not half-loaded
+    with pytest.raises(ValueError, match="holds GatedHeightDFNet"):
+        train(dataclasses.replace(config, out_dir=str(tmp_path / "o"), epochs=1,
+                                  init_weights=str(tmp_path / "v" / "last.safetensors"),
+                                  variant={"target": "height", "h_max_m": 0.3, "backbone_input": "height"}))
 
 
 def test_dfnet_weights_start_a_variant_run(tiny_root, tmp_path):

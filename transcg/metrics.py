@@ -106,6 +106,14 @@ def compute_metrics(pred, gt, mask) -> dict[str, float]:
     return acc.compute()
 
 
+def _band_edges(values, name: str, unit: str) -> np.ndarray:
+    """``values`` as (N >= 2,) float64 increasing band edges, else ValueError naming ``name``."""
+    edges = np.asarray(values, dtype=np.float64)
+    if edges.ndim != 1 or len(edges) < 2 or not np.all(np.diff(edges) > 0):
+        raise ValueError(f"{name} must be increasing band edges in {unit}, got {values}")
+    return edges
+
+
 #: Height bands (metres above the table) of :class:`HeightBandErrors`: a glass's foot, its lower
 #: body, and the upper body and necks of the tall ones.
 HEIGHT_BANDS_M = (0.0, 0.03, 0.06, 0.10, 0.15, 0.20, float("inf"))
@@ -124,11 +132,8 @@ class HeightBandErrors:
     """
 
     def __init__(self, edges_m=HEIGHT_BANDS_M, far_m: float = 0.03):
-        edges = np.asarray(edges_m, dtype=np.float64)
-        if edges.ndim != 1 or len(edges) < 2 or not np.all(np.diff(edges) > 0):
-            raise ValueError(f"edges_m must be increasing band edges in metres, got {edges_m}")
-        self.edges, self.far_m = edges, float(far_m)
-        self._errors: list[list[np.ndarray]] = [[] for _ in range(len(edges) - 1)]
+        self.edges, self.far_m = _band_edges(edges_m, "edges_m", "metres"), float(far_m)
+        self._errors: list[list[np.ndarray]] = [[] for _ in range(len(self.edges) - 1)]
 
     def update(self, pred, gt, mask, height_gt) -> None:
         """Add one image or a batch: depths ``pred``, ``gt`` (metres), ``mask`` (bool, the glass)
@@ -171,11 +176,8 @@ class TiltBandErrors:
     """
 
     def __init__(self, edges_deg=TILT_BANDS_DEG):
-        edges = np.asarray(edges_deg, dtype=np.float64)
-        if edges.ndim != 1 or len(edges) < 2 or not np.all(np.diff(edges) > 0):
-            raise ValueError(f"edges_deg must be increasing band edges in degrees, got {edges_deg}")
-        self.edges = edges
-        self._rmse: list[list[float]] = [[] for _ in range(len(edges) - 1)]
+        self.edges = _band_edges(edges_deg, "edges_deg", "degrees")
+        self._rmse: list[list[float]] = [[] for _ in range(len(self.edges) - 1)]
 
     def update(self, pred, gt, mask, tilt_deg: float) -> None:
         """Add one image: depths ``pred``, ``gt`` (H, W) metres, ``mask`` (H, W) bool (the glass) and

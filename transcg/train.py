@@ -323,15 +323,13 @@ def _initial_variant(config: TrainConfig) -> GatedHeightDFNet:
         return wanted
     start = load_dfnet(config.init_weights)
     if isinstance(start, GatedHeightDFNet):
-        if start.config != wanted.config and _without_input(start.config) == _without_input(wanted.config):
-            # the same network reading another input (a height instead of the depth): every layer
-            # is a start, the first ones have to learn the new input's range
-            wanted.load_state_dict(start.state_dict())
-            return wanted.train()
-        if start.config != wanted.config:
+        # the same variant, or the same network reading another input (a height instead of the
+        # depth): every layer is a start; with another input the first ones learn its range
+        if _without_input(start.config) != _without_input(wanted.config):
             raise ValueError(f"init_weights {config.init_weights} holds GatedHeightDFNet{start.config}, "
                              f"but TrainConfig.variant gives {wanted.config}")
-        return start.train()
+        wanted.load_state_dict(start.state_dict())
+        return wanted.train()
     wanted.load_backbone(start)
     return wanted.train()
 
