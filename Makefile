@@ -56,7 +56,7 @@ demo: $(STAMP)
 
 # The standing DFNet job (docs/dfnet.md#the-standing-job): resumes the dataset generation, then the
 # training, detached from the shell (nice 19, one thread); rerun it to continue. Log: $(STANDING_RUN)/job.log.
-STANDING_RUN ?= runs/standing-height
+STANDING_RUN ?= runs/standing-d435
 standing-job: $(STAMP)
 	mkdir -p $(STANDING_RUN)
 	STANDING_RUN=$(STANDING_RUN) setsid nohup scripts/standing_job.sh >> $(STANDING_RUN)/job.log 2>&1 < /dev/null &

@@ -6,7 +6,12 @@ the objects left differ, and so do the scenes: totals over whole experiments the
 depth sources' effect with the scenes each one left itself (docs/dfnet.md#the-standing-job). The
 first attempts are the part of two runs that is paired. ``paired_first_attempts`` counts them and
 gives the two-sided sign test of the attempts where only one of the two succeeded.
-``scripts/compare_trials.py`` is its command line.
+
+A run of the oracle (``--depth gt``) on the same seeds tells which objects the gripper cannot take
+even with perfect depth (lidded jars wider than its stroke slip or close on nothing):
+``beyond_the_oracle`` names them and ``split_by_oracle`` counts what a run spent on them, so that a
+comparison of two depth sources is read on the objects that depth can decide.
+``scripts/compare_trials.py`` is the command line of both.
 """
 
 from __future__ import annotations
@@ -60,6 +65,42 @@ def paired_first_attempts(a: list[dict], b: list[dict]) -> dict:
     return {"pairs": len(common), "successes_a": sum(first_a[s] for s in common),
             "successes_b": sum(first_b[s] for s in common), "only_a": only_a, "only_b": only_b,
             "p_value": float(p)}
+
+
+def beyond_the_oracle(oracle: list[dict]) -> set[str]:
+    """Names of the objects that the oracle's experiments presented and never grasped.
+
+    Args:
+        oracle: the experiments of an oracle run (``runs["gt"]["experiments"]``): each with
+            ``object_names`` (object key -> catalogue name) and ``grasped`` (the keys it grasped).
+    """
+    presented, grasped = set(), set()
+    for experiment in oracle:
+        names = experiment["object_names"]
+        presented |= set(names.values())
+        grasped |= {names[str(key)] for key in experiment["grasped"]}
+    return presented - grasped
+
+
+def split_by_oracle(experiments: list[dict], beyond: set[str]) -> dict:
+    """What one run spent on the objects in ``beyond`` and what it did with the rest.
+
+    Returns:
+        ``beyond`` and ``rest``, each ``{"objects", "grasped", "attempts"}``: objects presented,
+        objects grasped, and attempts aimed at them (an attempt whose target is no object, a grasp
+        on nothing, counts in ``rest``).
+    """
+    out = {part: {"objects": 0, "grasped": 0, "attempts": 0} for part in ("beyond", "rest")}
+    for experiment in experiments:
+        names = experiment["object_names"]
+        grasped = {str(key) for key in experiment["grasped"]}
+        for key, name in names.items():
+            part = out["beyond" if name in beyond else "rest"]
+            part["objects"] += 1
+            part["grasped"] += key in grasped
+        for attempt in experiment["attempt_list"]:
+            out["beyond" if names.get(str(attempt["target"])) in beyond else "rest"]["attempts"] += 1
+    return out
 
 
 def run_experiments(path, depth: str | None = None) -> list[dict]:

@@ -1,12 +1,14 @@
 #!/usr/bin/env python
 """Two grasp-trial runs of the same seeds, compared on the attempts that saw the same frame.
 
-    python scripts/compare_trials.py runs/a.json runs/b.json [--depth-a dfnet] [--depth-b dfnet]
+    python scripts/compare_trials.py runs/a.json runs/b.json [--depth-a dfnet] [--depth-b dfnet] \\
+        [--oracle runs/gt.json]
 
 Both files are ``grasp_trials.py --json`` outputs (``--validation`` runs included). Prints each
 run's totals, then the first attempts of the experiments both ran: each run's successes there, the
-pairs where only one succeeded, and the two-sided sign test of those (``envs.paired_trials``). The
-last line is JSON.
+pairs where only one succeeded, and the two-sided sign test of those (``envs.paired_trials``). With ``--oracle``, a
+``--depth gt`` run of the same seeds: the objects it never grasped, and what each run spent on them
+and grasped of the rest. The last line is JSON.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from envs.paired_trials import paired_first_attempts, run_experiments
+from envs.paired_trials import beyond_the_oracle, paired_first_attempts, run_experiments, split_by_oracle
 from transcg.cli import cli_errors
 
 
@@ -31,6 +33,7 @@ def main(argv=None) -> None:
     p.add_argument("b")
     p.add_argument("--depth-a", help="depth source of A (default: its only one)")
     p.add_argument("--depth-b", help="depth source of B (default: its only one)")
+    p.add_argument("--oracle", help="a --depth gt run of the same seeds: set apart the objects it never grasped")
     args = p.parse_args(argv)
     a, b = run_experiments(args.a, args.depth_a), run_experiments(args.b, args.depth_b)
     totals = {"a": _totals(a), "b": _totals(b)}
@@ -41,7 +44,17 @@ def main(argv=None) -> None:
     print(f"first attempts of the {paired['pairs']} experiments both ran: a {paired['successes_a']} successes, "
           f"b {paired['successes_b']}; only a {paired['only_a']}, only b {paired['only_b']} "
           f"(sign test p = {paired['p_value']:.3f})")
-    print(json.dumps({"totals": totals, "first_attempts": paired}))
+    report = {"totals": totals, "first_attempts": paired}
+    if args.oracle:
+        beyond = beyond_the_oracle(run_experiments(args.oracle, "gt"))
+        print(f"never grasped by the oracle ({args.oracle}): {', '.join(sorted(beyond)) or 'none'}")
+        report["oracle"] = {"beyond": sorted(beyond)}
+        for name, runs in (("a", a), ("b", b)):
+            split = report["oracle"][name] = split_by_oracle(runs, beyond)
+            far, rest = split["beyond"], split["rest"]
+            print(f"{name}: {far['attempts']} attempts on those {far['objects']} objects ({far['grasped']} grasped); "
+                  f"the other {rest['objects']}: {rest['grasped']} grasped in {rest['attempts']} attempts")
+    print(json.dumps(report))
 
 
 if __name__ == "__main__":

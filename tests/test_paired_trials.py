@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from envs.paired_trials import first_attempts, paired_first_attempts, run_experiments
+from envs.paired_trials import (beyond_the_oracle, first_attempts, paired_first_attempts, run_experiments,
+                                split_by_oracle)
 from tests.script_loader import load_script
 
 
@@ -53,3 +54,36 @@ def test_the_script_reads_two_trials_files(tmp_path, capsys):
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last["first_attempts"]["only_a"] == 1 and last["first_attempts"]["only_b"] == 0
     assert last["totals"]["a"] == {"objects": 6, "grasped": 1, "attempts": 2}
+
+
+def _named(seed: int, names: dict, grasped: list, targets: list) -> dict:
+    attempts = [{"success": t in grasped, "target": t} for t in targets]
+    return {"seed": seed, "object_names": names, "grasped": grasped, "attempt_list": attempts,
+            "num_objects": len(names), "num_attempts": len(attempts), "num_grasped": len(grasped)}
+
+
+def test_the_objects_beyond_the_oracle_are_set_apart():
+    """The oracle grasps the cup in both experiments and the jar in neither (the mug it is never shown);
+    the network tries the jar three times, the cup once (grasped), the mug once, and misses once on
+    nothing (target None): the jar's attempts are counted apart, the grasp on nothing with the rest."""
+    oracle = [_named(1, {"1": "cup", "2": "jar"}, [1], [1, 2, 2]), _named(2, {"1": "jar", "2": "cup"}, [2], [2])]
+    assert beyond_the_oracle(oracle) == {"jar"}
+    run = [_named(1, {"1": "cup", "2": "jar"}, [1], [2, 1, 2]), _named(2, {"1": "jar", "2": "mug"}, [], [1, 2, None])]
+    assert split_by_oracle(run, {"jar"}) == {"beyond": {"objects": 2, "grasped": 0, "attempts": 3},
+                                             "rest": {"objects": 2, "grasped": 1, "attempts": 3}}
+    assert split_by_oracle(run, set())["rest"] == {"objects": 4, "grasped": 1, "attempts": 6}
+
+
+def test_the_script_sets_apart_what_the_oracle_never_grasped(tmp_path, capsys):
+    names = {"1": "cup", "2": "jar"}
+    files = {"a": [_named(1, names, [1], [1, 2])], "b": [_named(1, names, [], [2, 2])],
+             "gt": [_named(1, names, [1], [1, 2])]}
+    for name, experiments in files.items():
+        (tmp_path / f"{name}.json").write_text(json.dumps({"runs": {"gt" if name == "gt" else "dfnet":
+                                                                     {"experiments": experiments}}}))
+    load_script("compare_trials").main([str(tmp_path / "a.json"), str(tmp_path / "b.json"),
+                                        "--oracle", str(tmp_path / "gt.json")])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["oracle"]["beyond"] == ["jar"]
+    assert last["oracle"]["a"]["beyond"]["attempts"] == 1 and last["oracle"]["b"]["beyond"]["attempts"] == 2
+    assert last["oracle"]["a"]["rest"] == {"objects": 1, "grasped": 1, "attempts": 1}

@@ -441,7 +441,7 @@ def test_recalibrate_script_changes_only_the_batchnorm_statistics(tiny_root, tmp
     assert meta["bn_recalibration"]["frames"] == 3 and meta["epoch"] == 0  # the source's metadata kept
 
 
-@pytest.mark.parametrize("name", ["standing_job.json", "standing_finetune.json", "standing_height.json"])
+@pytest.mark.parametrize("name", ["standing_job.json", "standing_finetune.json", "standing_height.json", "standing_d435.json"])
 def test_the_standing_jobs_configs_are_valid_train_configs(name):
     """The standing job's configs are read only by a detached background job: a key that TrainConfig
     does not know, or a value it refuses, would otherwise surface hours later in its job.log; a
