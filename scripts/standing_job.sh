@@ -17,9 +17,9 @@ cd "$(dirname "$0")/.."
 # had stopped improving), since a finished generation cannot grow; the first part's test split is the
 # run's test split (the other parts' test scenes hold the novel objects, so they are never trained on).
 DATA=${STANDING_DATA:-data/standing-trials}
-# The run and its schedule. Since session 26: the shipped network continued on the D435's frames only
-# (the trials' camera) at 5x the fine-tunes' learning rate (scripts/standing_d435.json): on 32 frames it
-# fitted its own training glass only slowly at 1e-4. Session 25's run: the backbone reading the raw
+# The run and its schedule. Since session 26: the shipped network continued on the D435's frames only,
+# the trials' camera, with session 18's fine-tune schedule (scripts/standing_d435.json; the same at 5x
+# the learning rate placed the glass worse). Session 25's run: the backbone reading the raw
 # depth's height above the table (STANDING_RUN=runs/standing-height STANDING_CONFIG=scripts/standing_height.json,
 # complete, level with the depth input). Before it: a wider GatedHeightDFNet from scratch (sessions 19-24, STANDING_RUN=runs/standing-wide
 # STANDING_CONFIG=scripts/standing_job.json; its checkpoints went with session 24's machine at
