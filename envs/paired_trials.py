@@ -11,12 +11,16 @@ A run of the oracle (``--depth gt``) on the same seeds tells which objects the g
 even with perfect depth (lidded jars wider than its stroke slip or close on nothing):
 ``beyond_the_oracle`` names them and ``split_by_oracle`` counts what a run spent on them, so that a
 comparison of two depth sources is read on the objects that depth can decide.
-``scripts/compare_trials.py`` is the command line of both.
+The pairing holds only where both runs captured the same first frame: ``capture_differences``
+names what differs in how they captured it (the RGB that the sim path-traces, the quality, the
+camera), which alone changes many first attempts (docs/dfnet.md, session 26).
+``scripts/compare_trials.py`` is the command line of all three.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import fields
 from pathlib import Path
 
 from scipy.stats import binomtest
@@ -101,6 +105,37 @@ def split_by_oracle(experiments: list[dict], beyond: set[str]) -> dict:
         for attempt in experiment["attempt_list"]:
             out["beyond" if names.get(str(attempt["target"])) in beyond else "rest"]["attempts"] += 1
     return out
+
+
+def capture_differences(a: dict, b: dict) -> list[str]:
+    """What differs in how two runs captured their frames, one line per difference; empty if nothing.
+
+    Args:
+        a, b: the ``config`` of two ``grasp_trials.py --json`` files (``TrialsOptions.to_dict``).
+
+    The RGB is compared as rendered: ``--depth dfnet`` path-traces only the pixels its network
+    reads (``TrialsOptions.rgb_grid``), a plug-in every pixel, and a network fed one image or the
+    other gives other depth in its last bits, enough to change a grasp.
+    """
+    from envs.run_trials import TrialsOptions  # the trials' stack: only when two runs are compared
+
+    names = {f.name for f in fields(TrialsOptions)}
+    grids = [TrialsOptions(**{k: v for k, v in c.items() if k in names}).rgb_grid() for c in (a, b)]
+    out = [f"RGB path-traced {_grid_words(grids[0])} in a, {_grid_words(grids[1])} in b"] if grids[0] != grids[1] else []
+    for key in ("camera", "quality", "image_size", "backend", "engine"):
+        if a.get(key) != b.get(key):
+            out.append(f"{key}: {a.get(key)} in a, {b.get(key)} in b")
+    return out
+
+
+def _grid_words(grid) -> str:
+    return "at every pixel" if grid is None else f"on the {grid[0]}x{grid[1]} grid of a network's working size"
+
+
+def run_config(path) -> dict | None:
+    """The ``config`` of a ``grasp_trials.py --json`` file, None if it records none."""
+    config = json.loads(Path(path).read_text()).get("config")
+    return config if isinstance(config, dict) else None
 
 
 def run_experiments(path, depth: str | None = None) -> list[dict]:

@@ -4,8 +4,9 @@ import json
 
 import pytest
 
-from envs.paired_trials import (beyond_the_oracle, first_attempts, paired_first_attempts, run_experiments,
-                                split_by_oracle)
+from envs.paired_trials import (beyond_the_oracle, capture_differences, first_attempts, paired_first_attempts,
+                                run_experiments, split_by_oracle)
+from envs.run_trials import TrialsOptions
 from tests.script_loader import load_script
 
 
@@ -87,3 +88,18 @@ def test_the_script_sets_apart_what_the_oracle_never_grasped(tmp_path, capsys):
     assert last["oracle"]["beyond"] == ["jar"]
     assert last["oracle"]["a"]["beyond"]["attempts"] == 1 and last["oracle"]["b"]["beyond"]["attempts"] == 2
     assert last["oracle"]["a"]["rest"] == {"objects": 1, "grasped": 1, "attempts": 1}
+
+
+def test_runs_that_captured_their_frames_differently_are_named():
+    """--depth dfnet path-traces only its network's grid of the RGB, a plug-in every pixel: the two
+    runs' first frames differ by the image (session 26), as they do by the render quality."""
+    builtin = TrialsOptions(depths=("dfnet",)).to_dict()
+    plugin = TrialsOptions(depths=("transcg.infer:DepthCompleter,weights=w.safetensors",)).to_dict()
+    assert capture_differences(builtin, TrialsOptions(depths=("dfnet",), seed=7).to_dict()) == []
+    assert capture_differences(plugin, plugin) == []
+    (line,) = capture_differences(plugin, builtin)
+    assert "every pixel in a" in line and "320x240 grid" in line
+    every = TrialsOptions(depths=("dfnet",), network_rgb=False).to_dict()
+    assert len(capture_differences(every, builtin)) == 1 and capture_differences(every, plugin) == []
+    (line,) = capture_differences(builtin, {**builtin, "quality": "default"})
+    assert line.startswith("quality:")
