@@ -6,11 +6,11 @@
 
 Both files are ``grasp_trials.py --json`` outputs (``--validation`` runs included). Prints each
 run's totals, then the first attempts of the experiments both ran: each run's successes there, the
-pairs where only one succeeded, and the two-sided sign test of those (``envs.paired_trials``), with a warning where the two
-captured their frames differently (``--depth dfnet`` renders only the RGB its network reads, a
-plug-in every pixel: compare a candidate as ``--depth dfnet --dfnet-weights W``). With ``--oracle``, a
-``--depth gt`` run of the same seeds: the objects it never grasped, and what each run spent on them
-and grasped of the rest. The last line is JSON.
+pairs where only one succeeded, and the two-sided sign test of those (``envs.paired_trials``), with
+a warning where the two captured their frames differently (``--depth dfnet`` renders only the RGB
+its network reads, a plug-in every pixel: compare a candidate as ``--depth dfnet --dfnet-weights
+W``). With ``--oracle``, a ``--depth gt`` run of the same seeds: the objects it never grasped, and
+what each run spent on them and grasped of the rest. The last line is JSON.
 """
 
 from __future__ import annotations
@@ -45,10 +45,13 @@ def main(argv=None) -> None:
         print(f"{name}: {path}: {t['grasped']} / {t['objects']} objects grasped in {t['attempts']} attempts")
     paired = paired_first_attempts(a, b)
     configs = run_config(args.a), run_config(args.b)
-    paired["capture_differences"] = (capture_differences(*configs) if all(configs) else
-                                     ["a run records no trials config, so its capture cannot be checked"])
-    for line in paired["capture_differences"]:
-        print(f"warning: the first frames differ, not only the depth: {line}")
+    if all(configs):
+        paired["capture_differences"] = capture_differences(*configs)
+        for line in paired["capture_differences"]:
+            print(f"warning: the first frames differ, not only the depth: {line}")
+    else:  # unknown, not "none": the JSON says null
+        paired["capture_differences"] = None
+        print("note: a run records no trials config, so whether both captured the same frames cannot be checked")
     print(f"first attempts of the {paired['pairs']} experiments both ran: a {paired['successes_a']} successes, "
           f"b {paired['successes_b']}; only a {paired['only_a']}, only b {paired['only_b']} "
           f"(sign test p = {paired['p_value']:.3f})")

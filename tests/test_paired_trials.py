@@ -54,6 +54,7 @@ def test_the_script_reads_two_trials_files(tmp_path, capsys):
     load_script("compare_trials").main([str(a), str(b), "--depth-b", "raw"])
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last["first_attempts"]["only_a"] == 1 and last["first_attempts"]["only_b"] == 0
+    assert last["first_attempts"]["capture_differences"] is None  # no config recorded: not checked
     assert last["totals"]["a"] == {"objects": 6, "grasped": 1, "attempts": 2}
 
 
